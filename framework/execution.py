@@ -1,0 +1,104 @@
+"""Executors of independent work units: serial, a local process pool, Dask.
+
+Every executor yields results *in the order of the units*, so the rows a
+run writes (and their ids) do not depend on the executor; each unit is a
+pure function of its seed, so the packings are bit-for-bit the same
+serially or in parallel.
+"""
+from __future__ import annotations
+
+import os
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from typing import Callable, Iterable, Iterator
+
+
+class SerialExecutor:
+    name = "serial"
+
+    def map(self, fn: Callable, kind: str, cfg_json: str, units: Iterable) -> Iterator:
+        for u in units:
+            yield fn(kind, cfg_json, u)
+
+
+class ProcessExecutor:
+    """A local pool of worker processes (``--workers N``)."""
+
+    name = "process"
+
+    def __init__(self, workers: int | None = None):
+        self.workers = workers or os.cpu_count() or 1
+
+    def map(self, fn, kind, cfg_json, units):
+        units = list(units)
+        if not units:
+            return
+        # numba threads would oversubscribe the cores the pool already uses
+        os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+        with ProcessPoolExecutor(max_workers=self.workers) as pool:
+            futures = [pool.submit(fn, kind, cfg_json, u) for u in units]
+            try:
+                for f in futures:
+                    yield f.result()
+            finally:
+                for f in futures:
+                    f.cancel()
+
+
+class DaskExecutor:
+    """Work units on a Dask distributed cluster (``--scheduler ADDRESS``), or
+    a local cluster when no address is given.  Needs the ``dask`` extra."""
+
+    name = "dask"
+
+    def __init__(self, scheduler: str | None = None, workers: int | None = None):
+        self.scheduler, self.workers = scheduler, workers
+
+    def map(self, fn, kind, cfg_json, units):
+        try:
+            from dask.distributed import Client, LocalCluster
+        except ImportError:
+            raise RuntimeError("the dask executor needs dask[distributed]: pip install 'frictional-families[dask]'") from None
+        units = list(units)
+        if self.scheduler:
+            client = Client(self.scheduler)
+            cluster = None
+        else:
+            cluster = LocalCluster(n_workers=self.workers or os.cpu_count() or 1, threads_per_worker=1,
+                                   processes=True, dashboard_address=None)
+            client = Client(cluster)
+        try:
+            futures = [client.submit(fn, kind, cfg_json, u, pure=False) for u in units]
+            for f in futures:
+                yield f.result()
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+
+
+def make_executor(name: str = "serial", workers: int | None = None, scheduler: str | None = None):
+    if name == "serial":
+        return SerialExecutor()
+    if name == "process":
+        return ProcessExecutor(workers)
+    if name == "dask":
+        return DaskExecutor(scheduler, workers)
+    raise ValueError(f"unknown executor {name!r}; accepted: serial, process, dask")
+
+
+class _NoBar:
+    def update(self, n=1):
+        pass
+
+    def close(self):
+        pass
+
+
+def progress_bar(total: int, initial: int = 0, desc: str = "", enabled: bool = True):
+    """A tqdm bar on stderr (units done / total), or nothing."""
+    if not enabled:
+        return _NoBar()
+    from tqdm import tqdm
+
+    return tqdm(total=total, initial=initial, desc=desc, unit="unit", file=sys.stderr, dynamic_ncols=True)

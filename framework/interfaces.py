@@ -1,0 +1,254 @@
+"""The five plugin contracts of frictional-families and their result types.
+
+A plugin is a class with a ``kind`` (one of :data:`KINDS`), a ``name`` (the
+string a YAML file uses), a pydantic ``Params`` model (its knobs, with
+defaults and bounds) and the methods of its interface.  The framework only
+ever talks to plugins through these classes; it knows no model by name.
+
+Numerical hot paths are numba functions that a plugin *hands out* (for
+example :meth:`ContactLaw.force_kernel`); Python dispatch happens once per
+relaxation or per packing, never per step or per pair.
+"""
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, Iterator, Mapping, Sequence
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict
+
+from framework.packing import ContactNetwork, Packing
+
+KINDS = ("contact_law", "minimizer", "enumerator", "stability", "probability")
+
+
+class Params(BaseModel):
+    """Base of every plugin's parameter model: unknown keys are errors."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class Plugin(ABC):
+    """Common base: validated parameters and identity."""
+
+    kind: ClassVar[str]
+    name: ClassVar[str]
+    Params: ClassVar[type[Params]] = Params
+
+    def __init__(self, params: Params | Mapping[str, Any] | None = None):
+        if isinstance(params, self.Params):
+            self.params = params
+        else:
+            self.params = self.Params.model_validate(dict(params or {}))
+
+    def describe(self) -> dict[str, Any]:
+        """Name and parameters, JSON-ready (stored beside every result)."""
+        return {"name": self.name, "params": self.params.model_dump(mode="json")}
+
+    def __repr__(self) -> str:  # pragma: no cover - cosmetic
+        return f"{type(self).__name__}({self.params!r})"
+
+
+# --------------------------------------------------------------------------
+# ContactLaw
+# --------------------------------------------------------------------------
+class ContactLaw(Plugin):
+    """Pair interaction between disks.
+
+    Contract:
+
+    * ``needs_rotation`` / ``has_history`` tell a minimizer which degrees of
+      freedom and state arrays to allocate; a law that declares neither is
+      conservative and its :meth:`force_kernel` computes forces as minus the
+      gradient of :meth:`energy`.
+    * ``min_contacts`` is the number of contacts a disk needs to be part of the
+      force-bearing backbone (3 frictionless, 2 frictional, in 2D); rattlers
+      are removed iteratively with this threshold.
+    * :meth:`force_kernel` returns ``(kernel, law_params)``: a numba function
+      ``kernel(pos, diam, box, law_params, forces_out) -> energy`` for
+      conservative laws (all pairs or cell lists, chosen by the law from N and
+      the box), and a float64 array of the law's parameters.
+    """
+
+    kind = "contact_law"
+    needs_rotation: ClassVar[bool] = False
+    has_history: ClassVar[bool] = False
+    min_contacts: ClassVar[int] = 3
+
+    @abstractmethod
+    def force_kernel(self, n: int, box: np.ndarray, diameters: np.ndarray):
+        """Return ``(numba_kernel, law_params)`` suited to this scene."""
+
+    @abstractmethod
+    def energy(self, packing: Packing) -> float:
+        """Total interaction energy of a stored packing (Python reference)."""
+
+    @abstractmethod
+    def contact_forces(self, packing: Packing) -> dict:
+        """Per-contact forces of a stored packing: ``pairs``, ``shifts``,
+        ``distances``, ``f_n`` (>= 0, repulsive), ``f_t`` (along t = (-n_y, n_x),
+        force on j) and ``sliding`` (bool)."""
+
+    def pressure(self, packing: Packing) -> float:
+        """Virial pressure P = (1 / 2A) sum_c f_n,c r_c in 2D (the tangential
+        part of each contact force is normal to r and does not contribute)."""
+        cf = self.contact_forces(packing)
+        return float(np.sum(cf["f_n"] * cf["distances"]) / (2.0 * np.prod(packing.box)))
+
+    def uses(self) -> "ContactLaw":
+        """The law that actually serves this scene (``mu = 0`` may be served
+        by a frictionless law).  Default: itself."""
+        return self
+
+
+# --------------------------------------------------------------------------
+# Minimizer
+# --------------------------------------------------------------------------
+@dataclass(frozen=True)
+class RelaxResult:
+    """Outcome of one relaxation; ``converged`` is never faked."""
+
+    positions: np.ndarray
+    energy: float
+    max_force: float
+    steps: int
+    status: str  # "converged" | "below_floor" | "max_steps"
+
+    @property
+    def converged(self) -> bool:
+        return self.status in ("converged", "below_floor")
+
+
+class Minimizer(Plugin):
+    """Relaxes a configuration at fixed box.
+
+    Contract: :meth:`kernel` returns ``(relax, min_params)`` where ``relax`` is
+    a numba function::
+
+        relax(force_kernel, pos, diam, box, law_params, min_params, floor)
+            -> (energy, max_force, steps, status_code)
+
+    that relaxes ``pos`` in place.  It stops with status 0 (converged) when
+    the largest force component falls below the tolerance, 1 (below floor)
+    when the energy per particle drops below ``floor`` (the caller has
+    learned what it needs: the state is unjammed at this density), and
+    2 (not converged) at the step limit.  Enumerators compose this function
+    inside their own numba loops; :meth:`relax` is the Python entry point.
+    """
+
+    kind = "minimizer"
+    STATUS = ("converged", "below_floor", "max_steps")
+
+    @abstractmethod
+    def supports(self, law: ContactLaw) -> bool:
+        """Whether this minimizer can serve ``law`` (rotations, history)."""
+
+    @abstractmethod
+    def kernel(self, law: ContactLaw):
+        """Return ``(numba_relax, min_params)`` for ``law``."""
+
+    def relax(self, law: ContactLaw, packing: Packing, floor: float = 0.0) -> RelaxResult:
+        """Relax ``packing`` (a copy) with ``law`` at fixed box."""
+        relax, mp = self.kernel(law)
+        pos = np.array(packing.positions, dtype=np.float64, copy=True)
+        fk, lp = law.force_kernel(packing.n, packing.box, packing.diameters)
+        e, fmax, steps, code = relax(fk, pos, packing.diameters, packing.box, lp, mp, floor)
+        return RelaxResult(pos, float(e), float(fmax), int(steps), self.STATUS[int(code)])
+
+
+# --------------------------------------------------------------------------
+# Enumerator
+# --------------------------------------------------------------------------
+@dataclass(frozen=True)
+class EnumerationTask:
+    """One work unit for an enumerator: everything it may use, nothing else."""
+
+    n: int
+    diameters: np.ndarray
+    law: ContactLaw
+    minimizer: Minimizer
+    seed: int
+    count: int = 1
+    parents: Sequence[Packing] = ()
+
+
+class Enumerator(Plugin):
+    """Yields packings.  ``generate`` must be a pure function of the task:
+    the same task (and seed) gives the same packings, bit for bit."""
+
+    kind = "enumerator"
+
+    @abstractmethod
+    def generate(self, task: EnumerationTask) -> Iterator[Packing]:
+        """Yield the packings of one work unit."""
+
+
+# --------------------------------------------------------------------------
+# StabilityEstimator
+# --------------------------------------------------------------------------
+@dataclass(frozen=True)
+class MuMinResult:
+    """mu_min of a contact network with a checkable certificate.
+
+    ``f_n``/``f_t`` are the contact forces that achieve ``mu_min`` (ordered
+    like ``network.pairs``); ``residual`` is the largest balance residual of
+    that certificate relative to the largest normal force.
+    """
+
+    mu_min: float
+    f_n: np.ndarray
+    f_t: np.ndarray
+    status: str  # "optimal" | "infeasible" | "approximate"
+    seconds: float
+    residual: float
+    info: dict = field(default_factory=dict)
+
+
+class StabilityEstimator(Plugin):
+    """Minimum friction coefficient at which some non-zero set of contact
+    forces with f_n >= 0 balances every force and torque of a network.
+    A network that no forces balance at any mu has ``mu_min = inf``."""
+
+    kind = "stability"
+
+    @abstractmethod
+    def mu_min(self, network: ContactNetwork) -> MuMinResult:
+        """Compute mu_min of ``network`` (non-rattler backbone)."""
+
+
+# --------------------------------------------------------------------------
+# ProbabilityModel
+# --------------------------------------------------------------------------
+@dataclass(frozen=True)
+class FitResult:
+    """Fitted free parameters with uncertainties and goodness of fit."""
+
+    params: dict[str, float]
+    errors: dict[str, float]
+    log_likelihood: float
+    chi2: float
+    dof: int
+    info: dict = field(default_factory=dict)
+
+
+class ProbabilityModel(Plugin):
+    """P_m(mu) for m = 0..m_max of an N-disk system."""
+
+    kind = "probability"
+
+    @abstractmethod
+    def probabilities(self, mu: np.ndarray, n: int) -> np.ndarray:
+        """Array of shape (len(mu), m_max + 1), rows summing to one."""
+
+    def mean_m(self, mu: np.ndarray, n: int) -> np.ndarray:
+        p = self.probabilities(np.atleast_1d(np.asarray(mu, dtype=float)), n)
+        return p @ np.arange(p.shape[1], dtype=float)
+
+    def mean_z(self, mu: np.ndarray, n: int) -> np.ndarray:
+        """<z> = 2 (N_c^0 - <m>) / N with N_c^0 = 2N - 1."""
+        return 2.0 * ((2 * n - 1) - self.mean_m(mu, n)) / n
+
+    @abstractmethod
+    def fit(self, mu: np.ndarray, counts: np.ndarray, n: int) -> FitResult:
+        """Fit free parameters to histograms ``counts[i, m]`` at ``mu[i]``."""

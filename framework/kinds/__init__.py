@@ -1,0 +1,10 @@
+"""Built-in experiment kinds, registered through the same hook a third-party
+package would use (entry point ``kinds`` in the ``families.plugins`` group)."""
+from framework.plugins import hookimpl
+
+
+@hookimpl
+def families_experiment_kinds():
+    from framework.kinds.jamming_ensemble import JammingEnsemble
+
+    return [JammingEnsemble()]

@@ -1,0 +1,189 @@
+"""Experiment kind ``jamming_ensemble``: packings at jamming onset over a grid
+of N and mu, every packing stored, distinct packings grouped.
+
+Work units: for each (N, mu), ``ceil(trials / trials_per_unit)`` units of
+``trials_per_unit`` trials each; unit seeds derive from the master seed and
+(N, mu index, unit index) through numpy's SeedSequence, so every unit is
+independent and reproducible on its own.
+"""
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+from framework import plotting
+from framework.config import ExperimentConfig, PluginRef
+from framework.experiments import ExperimentKind, Unit
+from framework.interfaces import EnumerationTask
+from framework.packing import bidisperse_diameters, group_distinct, observe
+from framework.store import Observable, PackingRow, decode_array, packing_row, parameters_key
+
+
+class Grouping(BaseModel):
+    """When two packings are the same: same N', |d phi_J| <= phi_tol and the
+    sorted distance-matrix spectra of the non-rattlers within spectrum_tol.
+
+    Defaults: at the V/N window 1e-16..2e-16 overlaps are ~1e-8, so phi_J is
+    reproducible to ~1e-8; distinct N = 6 packings differ in phi_J by
+    > 1e-4.  1e-6 sits between the two with two decades either side.
+    """
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    phi_tol: float = Field(1e-6, gt=0, lt=0.1)
+    spectrum_tol: float = Field(1e-5, gt=0, lt=1.0)
+
+
+class JammingEnsembleConfig(ExperimentConfig):
+    plugin_fields = {"contact_law": "contact_law", "minimizer": "minimizer", "enumerator": "enumerator"}
+
+    kind: Literal["jamming_ensemble"]
+    n: list[int] = Field(description="system sizes (even, >= 4)")
+    mu: list[float] = Field([0.0], description="friction coefficients (>= 0; inf means no sliding)")
+    diameter_ratio: float = Field(1.4, gt=1.0, le=10.0)
+    trials: int = Field(ge=1, description="trials per (N, mu)")
+    trials_per_unit: int = Field(50, ge=1, description="trials in one work unit (one transaction)")
+    contact_law: PluginRef = PluginRef(name="frictionless")
+    minimizer: PluginRef = PluginRef(name="fire")
+    enumerator: PluginRef = PluginRef(name="jamming")
+    grouping: Grouping = Grouping()
+    store_contact_forces: bool = Field(False, description="store per-contact f_n, f_t, sliding")
+
+    @field_validator("n", "mu", mode="before")
+    @classmethod
+    def _listify(cls, v):
+        return v if isinstance(v, (list, tuple)) else [v]
+
+    @field_validator("n")
+    @classmethod
+    def _even(cls, ns):
+        for n in ns:
+            if n < 4 or n % 2:
+                raise ValueError(f"N must be an even integer >= 4 for the 50/50 bidisperse mix (got {n})")
+        return ns
+
+    @field_validator("mu")
+    @classmethod
+    def _mu(cls, mus):
+        for m in mus:
+            if not m >= 0:
+                raise ValueError(f"mu must be >= 0 (0 to inf accepted, got {m})")
+        return mus
+
+    @model_validator(mode="after")
+    def _mu_needs_friction(self):
+        from framework.plugins import default_registry
+
+        law = default_registry().get("contact_law", self.contact_law.name)
+        if "mu" not in law.Params.model_fields and any(m != 0 for m in self.mu):
+            raise ValueError(f"mu: contact law {self.contact_law.name!r} has no friction; "
+                             f"use mu: [0] or a frictional law")
+        return self
+
+
+def _law_for(cfg: JammingEnsembleConfig, mu: float, registry):
+    cls = registry.get("contact_law", cfg.contact_law.name)
+    params = dict(cfg.contact_law.params)
+    if "mu" in cls.Params.model_fields:
+        params["mu"] = mu
+    return cls(params)
+
+
+class JammingEnsemble(ExperimentKind):
+    name = "jamming_ensemble"
+    Config = JammingEnsembleConfig
+    description = "packings at jamming onset over N and mu; distinct packings grouped"
+    plots = {"q2_phi": plotting.q2_phi}
+
+    def units(self, cfg, store):
+        out = []
+        per = cfg.trials_per_unit
+        for n in cfg.n:
+            for k_mu, mu in enumerate(cfg.mu):
+                for u in range(math.ceil(cfg.trials / per)):
+                    seed = int(np.random.SeedSequence([cfg.seed, n, k_mu, u]).generate_state(1, np.uint64)[0] >> np.uint64(1))
+                    count = min(per, cfg.trials - u * per)
+                    out.append(Unit(f"n={n}/mu={mu!r}/u={u}", seed, {"n": n, "mu": mu, "count": count}))
+        return out
+
+    def execute(self, cfg, unit, registry):
+        n, mu = unit.payload["n"], unit.payload["mu"]
+        law = _law_for(cfg, mu, registry)
+        minimizer = cfg.minimizer.create("minimizer", registry)
+        enumerator = cfg.enumerator.create("enumerator", registry)
+        task = EnumerationTask(n=n, diameters=bidisperse_diameters(n, cfg.diameter_ratio), law=law,
+                               minimizer=minimizer, seed=unit.seed, count=unit.payload["count"])
+        results = []
+        served = law.uses()
+        for packing in enumerator.generate(task):
+            if cfg.store_contact_forces and packing.contact_forces is None:
+                packing = packing.with_(contact_forces=served.contact_forces(packing))
+            net, obs = observe(packing, served.min_contacts)
+            results.append((packing, net, obs))
+        return results
+
+    def persist(self, session, experiment, unit_row, result):
+        for packing, net, obs in result:
+            session.add(packing_row(packing, net, obs, experiment_id=experiment.id, unit_id=unit_row.id,
+                                    trial=int(packing.meta.get("trial", 0))))
+
+    def finalize(self, store, experiment, cfg):
+        rows = store.packings(experiment.id)
+        summary = {"groups": []}
+        with store.transaction() as s:
+            s.query(Observable).filter(Observable.experiment_id == experiment.id).delete()
+            for n in cfg.n:
+                for mu in cfg.mu:
+                    group = [r for r in rows if r.n == n and r.mu == float(mu)]
+                    summary["groups"].append(self._summarise(s, experiment, cfg, n, mu, group))
+        return summary
+
+    def _summarise(self, s, experiment, cfg, n, mu, group):
+        ok = [r for r in group if r.status == "jammed"]
+        labels = group_distinct(np.array([r.phi for r in ok]), [decode_array(r.spectrum) for r in ok],
+                                np.array([r.n_prime for r in ok]), cfg.grouping.phi_tol, cfg.grouping.spectrum_tol)
+        for r, lab in zip(ok, labels):
+            s.query(PackingRow).filter(PackingRow.id == r.id).update({"family": int(lab)})
+        m0 = {int(lab) for r, lab in zip(ok, labels) if r.saddle_order == 0}
+        params = parameters_key(n=n, mu=mu)
+        count = len(ok)
+
+        def add(name, values, error=None, count_=None):
+            values = np.asarray(values, dtype=float)
+            if values.size == 0:
+                return None
+            val = float(values.mean())
+            err = float(values.std(ddof=1) / np.sqrt(values.size)) if (error is None and values.size > 1) else float(error or 0.0)
+            s.add(Observable(experiment_id=experiment.id, observable=name, parameters=params, value=val,
+                             error=err, count=int(count_ if count_ is not None else values.size)))
+            return val
+
+        out = {"n": n, "mu": mu, "trials": len(group), "jammed": count,
+               "distinct": int(labels.max() + 1) if count else 0, "N_s": len(m0)}
+        s.add(Observable(experiment_id=experiment.id, observable="N_s", parameters=params, value=float(len(m0)),
+                         error=0.0, count=count))
+        s.add(Observable(experiment_id=experiment.id, observable="distinct", parameters=params,
+                         value=float(out["distinct"]), error=0.0, count=count))
+        out["z_mean"] = add("z_mean", [r.z for r in ok])
+        out["m_mean"] = add("m_mean", [r.saddle_order for r in ok])
+        out["phi_mean"] = add("phi_mean", [r.phi for r in ok])
+        out["rattler_fraction"] = add("rattler_fraction", [1 - r.n_prime / r.n for r in ok])
+        out["isostatic_fraction"] = add("isostatic_fraction", [r.n_contacts == 2 * r.n_prime - 1 for r in ok])
+        out["in_window_fraction"] = add("in_window_fraction", [_in_window(r) for r in ok])
+        ms = np.array([r.saddle_order for r in ok], dtype=int)
+        out["P_m"] = {}
+        for m in sorted(set(ms.tolist())):
+            p = float(np.mean(ms == m))
+            err = float(np.sqrt(p * (1 - p) / len(ms)))
+            s.add(Observable(experiment_id=experiment.id, observable="P_m", parameters=parameters_key(n=n, mu=mu, m=m),
+                             value=p, error=err, count=int(np.sum(ms == m))))
+            out["P_m"][str(m)] = p
+        return out
+
+
+def _in_window(row) -> bool:
+    """Whether V/N lies in the energy window the enumerator recorded."""
+    lo, hi = (row.meta or {}).get("window", (0.0, float("inf")))
+    return bool(lo < row.energy / row.n < hi)

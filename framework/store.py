@@ -1,0 +1,304 @@
+"""The result database: SQLAlchemy 2 schema, array encoding and queries.
+
+Tables (documented in docs/database.md, stable for SQL and pandas users):
+
+* ``experiments``  one row per run of a config (name, kind, config JSON and
+  hash, code version, status, summary JSON);
+* ``work_units``   one row per unit of work (key, seed, status, seconds, host);
+* ``packings``     one row per stored packing with scalar observables and
+  arrays as compressed binary (bit-exact round trip);
+* ``observables``  named results per experiment and parameter value (value,
+  error, count), the rows ``families compare`` sets side by side;
+* ``mu_min``       minimum friction of a packing per estimator;
+* ``fits``         fitted model parameters and goodness of fit.
+
+A work unit commits in one transaction with all its rows.  The default is
+an SQLite file; any SQLAlchemy URL (``--db`` or ``FAMILIES_DB``) works.
+"""
+from __future__ import annotations
+
+import io
+import json
+import os
+import socket
+import zlib
+from contextlib import contextmanager
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+from sqlalchemy import (JSON, Float, ForeignKey, Integer, LargeBinary, String, Text, UniqueConstraint,
+                        create_engine, event, select, text)
+from sqlalchemy.engine import Engine, make_url
+from sqlalchemy.exc import ArgumentError, OperationalError, SQLAlchemyError
+from sqlalchemy.orm import DeclarativeBase, Mapped, Session, mapped_column, sessionmaker
+
+DEFAULT_DB = "sqlite:///families.db"
+
+
+class StoreError(RuntimeError):
+    """The database cannot be opened or used (the CLI exits with code 2)."""
+
+
+def utcnow() -> str:
+    return datetime.now(timezone.utc).isoformat(timespec="seconds")
+
+
+# -- arrays ------------------------------------------------------------------
+def encode_array(a: np.ndarray | None) -> bytes | None:
+    """Compressed .npy bytes: dtype, shape and every bit preserved."""
+    if a is None:
+        return None
+    buf = io.BytesIO()
+    np.save(buf, np.ascontiguousarray(a), allow_pickle=False)
+    return zlib.compress(buf.getvalue(), 6)
+
+
+def decode_array(b: bytes | None) -> np.ndarray | None:
+    if b is None:
+        return None
+    return np.load(io.BytesIO(zlib.decompress(b)), allow_pickle=False)
+
+
+class Base(DeclarativeBase):
+    type_annotation_map = {dict: JSON}
+
+
+class Experiment(Base):
+    __tablename__ = "experiments"
+    __table_args__ = (UniqueConstraint("name", "config_hash"),)
+    id: Mapped[int] = mapped_column(primary_key=True)
+    name: Mapped[str] = mapped_column(String(200), index=True)
+    kind: Mapped[str] = mapped_column(String(100))
+    config: Mapped[dict]
+    config_hash: Mapped[str] = mapped_column(String(32))
+    code_version: Mapped[str] = mapped_column(String(50))
+    status: Mapped[str] = mapped_column(String(20), default="running")
+    created: Mapped[str] = mapped_column(String(40), default=utcnow)
+    finished: Mapped[str | None] = mapped_column(String(40), nullable=True)
+    summary: Mapped[dict | None] = mapped_column(JSON, nullable=True)
+
+
+class WorkUnit(Base):
+    __tablename__ = "work_units"
+    __table_args__ = (UniqueConstraint("experiment_id", "key"),)
+    id: Mapped[int] = mapped_column(primary_key=True)
+    experiment_id: Mapped[int] = mapped_column(ForeignKey("experiments.id", ondelete="CASCADE"), index=True)
+    key: Mapped[str] = mapped_column(String(200))
+    seed: Mapped[int] = mapped_column(Integer)
+    status: Mapped[str] = mapped_column(String(20))
+    seconds: Mapped[float] = mapped_column(Float)
+    host: Mapped[str] = mapped_column(String(100))
+    finished: Mapped[str] = mapped_column(String(40), default=utcnow)
+
+
+class PackingRow(Base):
+    __tablename__ = "packings"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    experiment_id: Mapped[int] = mapped_column(ForeignKey("experiments.id", ondelete="CASCADE"), index=True)
+    unit_id: Mapped[int] = mapped_column(ForeignKey("work_units.id", ondelete="CASCADE"), index=True)
+    trial: Mapped[int] = mapped_column(Integer)
+    status: Mapped[str] = mapped_column(String(40))
+    n: Mapped[int] = mapped_column(Integer, index=True)
+    n_prime: Mapped[int] = mapped_column(Integer)
+    mu: Mapped[float] = mapped_column(Float, index=True)
+    phi: Mapped[float] = mapped_column(Float)
+    energy: Mapped[float] = mapped_column(Float)
+    pressure: Mapped[float] = mapped_column(Float)
+    n_contacts: Mapped[int] = mapped_column(Integer)
+    saddle_order: Mapped[int] = mapped_column(Integer, index=True)
+    z: Mapped[float] = mapped_column(Float)
+    q2: Mapped[float] = mapped_column(Float)
+    family: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    meta: Mapped[dict | None] = mapped_column(JSON, nullable=True)
+    positions: Mapped[bytes] = mapped_column(LargeBinary)
+    diameters: Mapped[bytes] = mapped_column(LargeBinary)
+    box: Mapped[bytes] = mapped_column(LargeBinary)
+    contacts: Mapped[bytes] = mapped_column(LargeBinary)       # (k, 4) int: i, j, shift_x, shift_y
+    spectrum: Mapped[bytes] = mapped_column(LargeBinary)
+    angles: Mapped[bytes | None] = mapped_column(LargeBinary, nullable=True)
+    history: Mapped[bytes | None] = mapped_column(LargeBinary, nullable=True)
+    contact_forces: Mapped[bytes | None] = mapped_column(LargeBinary, nullable=True)
+
+
+class Observable(Base):
+    __tablename__ = "observables"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    experiment_id: Mapped[int] = mapped_column(ForeignKey("experiments.id", ondelete="CASCADE"), index=True)
+    observable: Mapped[str] = mapped_column(String(100))
+    parameters: Mapped[str] = mapped_column(String(200))   # canonical JSON, e.g. {"mu": 0.01, "n": 30}
+    value: Mapped[float] = mapped_column(Float)
+    error: Mapped[float] = mapped_column(Float)
+    count: Mapped[int] = mapped_column(Integer)
+
+
+class MuMinRow(Base):
+    __tablename__ = "mu_min"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    experiment_id: Mapped[int] = mapped_column(ForeignKey("experiments.id", ondelete="CASCADE"), index=True)
+    unit_id: Mapped[int] = mapped_column(ForeignKey("work_units.id", ondelete="CASCADE"), index=True)
+    packing_id: Mapped[int] = mapped_column(ForeignKey("packings.id", ondelete="CASCADE"), index=True)
+    estimator: Mapped[str] = mapped_column(String(100))
+    params: Mapped[dict]
+    value: Mapped[float] = mapped_column(Float)
+    status: Mapped[str] = mapped_column(String(40))
+    residual: Mapped[float] = mapped_column(Float)
+    seconds: Mapped[float] = mapped_column(Float)
+    forces: Mapped[bytes | None] = mapped_column(LargeBinary, nullable=True)
+
+
+class FitRow(Base):
+    __tablename__ = "fits"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    experiment_id: Mapped[int] = mapped_column(ForeignKey("experiments.id", ondelete="CASCADE"), index=True)
+    model: Mapped[str] = mapped_column(String(100))
+    model_params: Mapped[dict]
+    n: Mapped[int] = mapped_column(Integer)
+    fitted: Mapped[dict]
+    errors: Mapped[dict]
+    log_likelihood: Mapped[float] = mapped_column(Float)
+    chi2: Mapped[float] = mapped_column(Float)
+    dof: Mapped[int] = mapped_column(Integer)
+    info: Mapped[dict | None] = mapped_column(JSON, nullable=True)
+
+
+class Store:
+    """Connection to a result database (created on first use)."""
+
+    def __init__(self, url: str | None = None):
+        self.url = url or os.environ.get("FAMILIES_DB") or DEFAULT_DB
+        try:
+            parsed = make_url(self.url)
+        except ArgumentError:
+            raise StoreError(f"database URL {self.url!r} is not a valid SQLAlchemy URL "
+                             "(examples: sqlite:///families.db, postgresql://user@host/db)") from None
+        if parsed.get_backend_name() == "sqlite" and parsed.database not in (None, "", ":memory:"):
+            folder = Path(parsed.database).resolve().parent
+            if not folder.is_dir():
+                raise StoreError(f"database {self.url!r}: folder {str(folder)!r} does not exist")
+            if not os.access(folder, os.W_OK) or (Path(parsed.database).exists()
+                                                 and not os.access(parsed.database, os.W_OK)):
+                raise StoreError(f"database {self.url!r}: {parsed.database!r} is not writable")
+        try:
+            self.engine: Engine = create_engine(self.url, future=True)
+            if parsed.get_backend_name() == "sqlite":
+                event.listen(self.engine, "connect", _sqlite_pragmas)
+            Base.metadata.create_all(self.engine)
+        except (SQLAlchemyError, ModuleNotFoundError) as exc:
+            raise StoreError(f"cannot open database {self.url!r}: {exc}") from None
+        self.sessions = sessionmaker(self.engine, expire_on_commit=False)
+
+    @contextmanager
+    def transaction(self):
+        """One unit of work: everything or nothing."""
+        with self.sessions() as session, session.begin():
+            yield session
+
+    # -- experiments -----------------------------------------------------
+    def find_experiment(self, name: str, config_hash: str | None = None) -> Experiment | None:
+        with self.sessions() as s:
+            q = select(Experiment).where(Experiment.name == name)
+            if config_hash:
+                q = q.where(Experiment.config_hash == config_hash)
+            return s.scalars(q.order_by(Experiment.id.desc())).first()
+
+    def experiments(self) -> list[Experiment]:
+        with self.sessions() as s:
+            return list(s.scalars(select(Experiment).order_by(Experiment.id)))
+
+    def done_units(self, experiment_id: int) -> set[str]:
+        with self.sessions() as s:
+            return set(s.scalars(select(WorkUnit.key).where(WorkUnit.experiment_id == experiment_id,
+                                                            WorkUnit.status == "done")))
+
+    def delete_experiment(self, experiment_id: int) -> None:
+        with self.transaction() as s:
+            for table in (MuMinRow, FitRow, Observable, PackingRow, WorkUnit):
+                s.query(table).filter(table.experiment_id == experiment_id).delete()
+            s.query(Experiment).filter(Experiment.id == experiment_id).delete()
+
+    def packings(self, experiment_id: int, **where) -> list[PackingRow]:
+        with self.sessions() as s:
+            q = select(PackingRow).where(PackingRow.experiment_id == experiment_id)
+            for k, v in where.items():
+                q = q.where(getattr(PackingRow, k) == v)
+            return list(s.scalars(q.order_by(PackingRow.id)))
+
+    def observables(self, experiment_id: int) -> list[Observable]:
+        with self.sessions() as s:
+            return list(s.scalars(select(Observable).where(Observable.experiment_id == experiment_id)
+                                  .order_by(Observable.id)))
+
+    def sql(self, statement: str, params: dict | None = None) -> tuple[list[str], list[tuple]]:
+        """Run raw SQL; returns (column names, rows)."""
+        with self.engine.connect() as conn:
+            res = conn.execute(text(statement), params or {})
+            if not res.returns_rows:
+                return [], []
+            return list(res.keys()), [tuple(r) for r in res]
+
+    def dataframe(self, statement: str, params: dict | None = None):
+        import pandas as pd
+
+        cols, rows = self.sql(statement, params)
+        return pd.DataFrame(rows, columns=cols)
+
+
+def packing_row(packing, net, obs, **fields) -> PackingRow:
+    """A packings row from a Packing, its ContactNetwork and Observables."""
+    contacts = np.concatenate([net.pairs, net.shifts], axis=1).astype(np.int64)
+    cf = packing.contact_forces
+    return PackingRow(
+        status=str(packing.meta.get("status", "")), n=obs.n, n_prime=obs.n_prime, mu=float(packing.mu),
+        phi=obs.phi, energy=float(packing.energy), pressure=float(packing.pressure),
+        n_contacts=obs.n_contacts, saddle_order=obs.saddle_order, z=obs.z, q2=obs.q2,
+        meta={k: v for k, v in packing.meta.items()}, positions=encode_array(packing.positions),
+        diameters=encode_array(packing.diameters), box=encode_array(packing.box),
+        contacts=encode_array(contacts), spectrum=encode_array(obs.spectrum),
+        angles=encode_array(packing.angles),
+        history=_encode_dict(packing.history), contact_forces=_encode_dict(cf), **fields)
+
+
+def row_packing(row: PackingRow):
+    """The Packing stored in a row, arrays bit for bit."""
+    from framework.packing import Packing
+
+    return Packing(decode_array(row.positions), decode_array(row.diameters), decode_array(row.box),
+                   energy=row.energy, pressure=row.pressure, mu=row.mu, angles=decode_array(row.angles),
+                   history=_decode_dict(row.history), contact_forces=_decode_dict(row.contact_forces),
+                   meta=dict(row.meta or {}, packing_id=row.id))
+
+
+def _encode_dict(d: dict | None) -> bytes | None:
+    """A dict of arrays as one compressed .npz blob."""
+    if d is None:
+        return None
+    buf = io.BytesIO()
+    np.savez(buf, **{k: np.asarray(v) for k, v in d.items()})
+    return zlib.compress(buf.getvalue(), 6)
+
+
+def _decode_dict(b: bytes | None) -> dict | None:
+    if b is None:
+        return None
+    with np.load(io.BytesIO(zlib.decompress(b)), allow_pickle=False) as z:
+        return {k: z[k] for k in z.files}
+
+
+def _sqlite_pragmas(dbapi_conn, _record):
+    cur = dbapi_conn.cursor()
+    cur.execute("PRAGMA foreign_keys=ON")
+    cur.execute("PRAGMA journal_mode=WAL")
+    cur.close()
+
+
+def host() -> str:
+    return socket.gethostname()
+
+
+def parameters_key(**params) -> str:
+    return json.dumps(params, sort_keys=True)
+
+
+__all__ = ["Store", "StoreError", "Experiment", "WorkUnit", "PackingRow", "Observable", "MuMinRow",
+           "FitRow", "encode_array", "decode_array", "packing_row", "row_packing", "parameters_key", "OperationalError", "host"]

@@ -1,0 +1,124 @@
+"""Jamming onset by successive compression and decompression (Gao,
+Blawzdziewicz & O'Hern 2006).
+
+Protocol, per trial:
+
+1. random positions (uniform in the cell) at packing fraction ``phi_start``;
+2. relax at fixed box; let v = V/N after relaxation;
+3. v < ``v_low``: compress by ``dphi``; v > ``v_high``: decompress; the step
+   ``dphi`` is halved at every change of direction;
+4. stop when v_low < v < v_high after a *converged* relaxation (jammed), or
+   fail when dphi < ``dphi_min`` or after ``max_cycles`` relaxations.
+
+Compression is affine: positions and box scale together.  The whole loop
+is one numba function that calls the minimizer's numba kernel, so Python
+runs once per trial.
+"""
+from __future__ import annotations
+
+from typing import Iterator
+
+import numpy as np
+from numba import njit
+from pydantic import Field, model_validator
+
+from framework.interfaces import EnumerationTask, Enumerator, Params
+from framework.packing import Packing, box_for_fraction, wrap
+from framework.plugins import hookimpl
+
+JAMMED, STEP_TOO_SMALL, TOO_MANY_CYCLES, NOT_CONVERGED = range(4)
+STATUS = ("jammed", "dphi_below_min", "max_cycles", "minimizer_not_converged")
+
+
+@njit(cache=True)
+def jam(relax, force_kernel, pos, diam, box, lp, mp, v_low, v_high, dphi0, dphi_min, max_cycles):
+    """Compress/decompress ``pos`` and ``box`` (in place) to jamming onset.
+
+    Returns (status, energy, cycles, total_minimizer_steps).
+    """
+    n = pos.shape[0]
+    area_disks = 0.0
+    for i in range(n):
+        area_disks += 0.25 * np.pi * diam[i] * diam[i]
+    phi = area_disks / (box[0] * box[1])
+    dphi = dphi0
+    direction = 1.0
+    total = 0
+    e = 0.0
+    for cycle in range(max_cycles):
+        e, fmax, steps, code = relax(force_kernel, pos, diam, box, lp, mp, v_low)
+        total += steps
+        if code == 2:
+            return NOT_CONVERGED, e, cycle + 1, total
+        v = e / n
+        if code == 0 and v_low < v < v_high:
+            return JAMMED, e, cycle + 1, total
+        want = 1.0 if v <= v_low else -1.0
+        if want != direction:
+            dphi *= 0.5
+            direction = want
+        if dphi < dphi_min:
+            return STEP_TOO_SMALL, e, cycle + 1, total
+        new_phi = phi + direction * dphi
+        scale = np.sqrt(phi / new_phi)
+        box[0] *= scale
+        box[1] *= scale
+        for i in range(n):
+            pos[i, 0] *= scale
+            pos[i, 1] *= scale
+        phi = new_phi
+    return TOO_MANY_CYCLES, e, max_cycles, total
+
+
+class JammingParams(Params):
+    phi_start: float = Field(0.6, gt=0.0, lt=0.9, description="packing fraction of the random initial state")
+    dphi: float = Field(1e-3, gt=0.0, le=0.1, description="initial compression step in phi")
+    v_low: float = Field(1e-16, gt=0.0, description="lower edge of the V/N window")
+    v_high: float = Field(2e-16, gt=0.0, description="upper edge of the V/N window")
+    dphi_min: float = Field(1e-15, gt=0.0, description="give up when the step falls below this")
+    max_cycles: int = Field(100_000, ge=1, description="largest number of relaxations per trial")
+
+    @model_validator(mode="after")
+    def _window(self):
+        if not self.v_low < self.v_high:
+            raise ValueError(f"v_low ({self.v_low}) must be below v_high ({self.v_high})")
+        return self
+
+
+def initial_state(n: int, diameters: np.ndarray, phi: float, rng: np.random.Generator):
+    box = box_for_fraction(diameters, phi)
+    pos = rng.random((n, 2)) * box
+    return pos, box
+
+
+class Jamming(Enumerator):
+    """Random initial state, then compression/decompression to onset."""
+
+    name = "jamming"
+    Params = JammingParams
+
+    def jam_one(self, task: EnumerationTask, rng: np.random.Generator) -> Packing:
+        p = self.params
+        law = task.law.uses()
+        relax, mp = task.minimizer.kernel(law)
+        pos, box = initial_state(task.n, task.diameters, p.phi_start, rng)
+        fk, lp = law.force_kernel(task.n, box_for_fraction(task.diameters, 0.95), task.diameters)
+        status, e, cycles, steps = jam(relax, fk, pos, task.diameters, box, lp, mp, p.v_low,
+                                       p.v_high, p.dphi, p.dphi_min, p.max_cycles)
+        packing = Packing(wrap(pos, box), task.diameters, box, energy=float(e),
+                          mu=float(getattr(law.params, "mu", 0.0)),
+                          meta={"status": STATUS[status], "cycles": int(cycles),
+                                "minimizer_steps": int(steps), "window": [p.v_low, p.v_high]})
+        return packing.with_(pressure=law.pressure(packing))
+
+    def generate(self, task: EnumerationTask) -> Iterator[Packing]:
+        seeds = np.random.SeedSequence(task.seed).spawn(task.count)
+        for trial, ss in enumerate(seeds):
+            packing = self.jam_one(task, np.random.default_rng(ss))
+            packing.meta["trial"] = trial
+            yield packing
+
+
+@hookimpl
+def families_plugins():
+    return [Jamming]

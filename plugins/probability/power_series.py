@@ -1,0 +1,385 @@
+"""Power-series model of the saddle-order distribution P_m(mu) (paper Eqs. 2-3).
+
+For an N-disk packing in 2D (periodic cell) the saddle order is
+m = N_c^0 - N_c with N_c^0 = 2N - 1, and m runs over 0..m_max = N/2 - 1.
+The model is
+
+    P_m(mu) = a_m mu^m / sum_k a_k mu^k,
+    a_m     = c_m(N) binom(N_c^0, m) delta^(-m),
+
+with two choices of c_m (parameter ``c_m``):
+
+* ``"unity"``:       c_m = 1;
+* ``"exponential"``: c_m = exp[-m (m - (m_max + 1)) / (m_max + 1)]   (Eq. 3).
+
+Note on Eq. 3: for 0 < m < m_max + 1 its exponent is positive, largest at
+m = (m_max + 1)/2, and c_0 = 1.  Written out, log c_m = m - m^2/(m_max + 1):
+the linear part is exactly a rescaling delta -> delta / e (the model depends on
+delta only through mu / delta), so at a *fitted* delta Eq. 3 acts as the
+Gaussian factor exp(-m^2/(m_max + 1)), which suppresses large m relative to the
+binomial form, i.e. an excess of small m, as the paper says.  Eq. 3 is
+implemented as written.
+
+Numerics: everything is computed in log space (``gammaln`` for the binomials,
+``logsumexp`` for the normalisation), so N = 2048 with mu = 1e-12 or 1e12 is
+finite and normalised.  mu = 0 gives P_0 = 1 and mu = inf gives P_m_max = 1
+exactly (both handled as limits, not evaluated).
+
+Fitting (:meth:`PowerSeries.fit`) is maximum likelihood on saddle-order
+histograms; see its docstring and ``docs/probability.md``.
+"""
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+import numpy as np
+from pydantic import Field, field_validator
+from scipy.optimize import brentq
+from scipy.special import gammaln, logsumexp
+from scipy.stats import chi2 as chi2_distribution
+
+from framework.interfaces import FitResult, Params, ProbabilityModel
+from framework.plugins import hookimpl
+
+#: Minimum expected count of a cell of the Pearson chi-square (see ``fit``).
+CHI2_MIN_EXPECTED = 5.0
+
+
+# --------------------------------------------------------------------------
+# Pure functions (usable without a plugin instance)
+# --------------------------------------------------------------------------
+def saddle_range(n) -> tuple[int, int]:
+    """``(N_c^0, m_max) = (2N - 1, N/2 - 1)`` for ``n`` disks in 2D.
+
+    Raises ``ValueError`` unless ``n`` is an even integer >= 4.
+    """
+    if isinstance(n, (bool, np.bool_)) or not isinstance(n, (int, np.integer)):
+        if isinstance(n, (float, np.floating)) and float(n).is_integer():
+            n = int(n)
+        else:
+            raise ValueError(f"N must be an even integer >= 4, got {n!r}")
+    n = int(n)
+    if n < 4 or n % 2:
+        raise ValueError(f"N must be an even integer >= 4 (m_max = N/2 - 1 >= 1), got N = {n}")
+    return 2 * n - 1, n // 2 - 1
+
+
+def log_c_m(c_m: str, m_max: int) -> np.ndarray:
+    """log c_m for m = 0..m_max: zeros for ``"unity"``, Eq. 3 for ``"exponential"``."""
+    m = np.arange(m_max + 1, dtype=float)
+    if c_m == "unity":
+        return np.zeros_like(m)
+    if c_m == "exponential":
+        return -m * (m - (m_max + 1)) / (m_max + 1)
+    raise ValueError(f"unknown c_m {c_m!r}; expected 'unity' or 'exponential'")
+
+
+def log_coefficients(n, c_m: str, log_delta: float) -> np.ndarray:
+    """log a_m = log c_m + log binom(N_c^0, m) - m log(delta), m = 0..m_max."""
+    nc0, m_max = saddle_range(n)
+    m = np.arange(m_max + 1, dtype=float)
+    log_binom = gammaln(nc0 + 1.0) - gammaln(m + 1.0) - gammaln(nc0 - m + 1.0)
+    return log_c_m(c_m, m_max) + log_binom - m * log_delta
+
+
+def check_mu(mu) -> np.ndarray:
+    """``mu`` as a 1-D float array (a scalar becomes length 1).
+
+    Raises ``ValueError`` for NaN, negative values or more than one dimension;
+    ``+inf`` (no sliding) is allowed.
+    """
+    arr = np.atleast_1d(np.asarray(mu, dtype=float))
+    if arr.ndim != 1:
+        raise ValueError(f"mu must be a scalar or a 1-D array, got shape {arr.shape}")
+    if np.isnan(arr).any():
+        raise ValueError("mu contains NaN")
+    if (arr < 0).any():
+        raise ValueError(f"mu must be >= 0 (friction coefficients), got {arr[arr < 0][:5].tolist()}")
+    return arr
+
+
+def log_power_series(mu, log_a: np.ndarray) -> np.ndarray:
+    """log P_m(mu) = log a_m + m log mu - logsumexp_k(log a_k + k log mu).
+
+    ``log_a`` are the (finite) log coefficients for m = 0..m_max, in any
+    normalisation.  Returns an array of shape ``(len(mu), m_max + 1)``.  Rows
+    with mu = 0 are exactly (0, -inf, ..., -inf) and rows with mu = inf exactly
+    (-inf, ..., -inf, 0): the limits P_0 = 1 and P_m_max = 1.
+    """
+    mu = check_mu(mu)
+    log_a = np.asarray(log_a, dtype=float)
+    if log_a.ndim != 1 or log_a.size < 1 or not np.isfinite(log_a).all():
+        raise ValueError("log_a must be a non-empty 1-D array of finite numbers")
+    m = np.arange(log_a.size, dtype=float)
+    out = np.full((mu.size, log_a.size), -np.inf)
+    inner = (mu > 0) & np.isfinite(mu)
+    if inner.any():
+        lw = log_a[None, :] + m[None, :] * np.log(mu[inner])[:, None]
+        out[inner] = lw - logsumexp(lw, axis=1, keepdims=True)
+    out[mu == 0, 0] = 0.0
+    out[np.isinf(mu), -1] = 0.0
+    return out
+
+
+# --------------------------------------------------------------------------
+# The plugin
+# --------------------------------------------------------------------------
+class PowerSeriesParams(Params):
+    """Knobs of :class:`PowerSeries`.
+
+    * ``c_m``: ``"unity"`` (c_m = 1) or ``"exponential"`` (Eq. 3).
+    * ``delta``: the length scale delta > 0 of a_m (the value used by
+      :meth:`PowerSeries.probabilities`; the starting point, or the fixed
+      value, for :meth:`PowerSeries.fit`).
+    * ``fit_params``: which parameters :meth:`PowerSeries.fit` frees.  The
+      model has one continuous parameter, so this is ``["delta"]`` (default)
+      or ``[]`` (evaluate the likelihood and chi-square at the given delta,
+      e.g. the paper's c_m = 1, delta = 1 curve of Fig. 4a).
+    """
+
+    c_m: Literal["unity", "exponential"] = "exponential"
+    delta: float = Field(1.0, gt=0.0, allow_inf_nan=False)
+    fit_params: tuple[Literal["delta"], ...] = ("delta",)
+
+    @field_validator("fit_params")
+    @classmethod
+    def _no_duplicates(cls, v):
+        if len(set(v)) != len(v):
+            raise ValueError(f"fit_params lists a parameter twice: {list(v)}")
+        return v
+
+
+class PowerSeries(ProbabilityModel):
+    """P_m(mu) = a_m mu^m / sum_k a_k mu^k, a_m = c_m binom(2N-1, m) delta^-m.
+
+    ``c_m`` (``unity`` | ``exponential``) selects the paper's two variants, so
+    one YAML line swaps them.  See the module docstring for the numerics.
+    """
+
+    name = "power_series"
+    Params = PowerSeriesParams
+
+    # ---------------------------------------------------------------- model
+    def log_coefficients(self, n, log_delta: float | None = None) -> np.ndarray:
+        """log a_m, m = 0..m_max, at ``log_delta`` (default: the parameter)."""
+        if log_delta is None:
+            log_delta = math.log(self.params.delta)
+        return log_coefficients(n, self.params.c_m, log_delta)
+
+    def log_probabilities(self, mu, n, log_delta: float | None = None) -> np.ndarray:
+        """log P_m(mu), shape ``(len(mu), m_max + 1)`` (``-inf`` where P = 0)."""
+        return log_power_series(mu, self.log_coefficients(n, log_delta))
+
+    def probabilities(self, mu, n) -> np.ndarray:
+        """P_m(mu), shape ``(len(mu), m_max + 1)``; rows sum to one.
+
+        The exponentiated log-probabilities are divided by their row sum, which
+        removes the ~|log weight| * eps normalisation drift of large N and
+        extreme mu (the limit rows at mu = 0 and inf stay exact).
+        """
+        p = np.exp(self.log_probabilities(mu, n))
+        return p / p.sum(axis=1, keepdims=True)
+
+    def with_fit(self, result: FitResult) -> "PowerSeries":
+        """A copy of this model with the fitted parameters of ``result``."""
+        merged = {**self.params.model_dump(), **result.params}
+        return type(self)(self.Params.model_validate(merged))
+
+    # ------------------------------------------------------------------ fit
+    def fit(self, mu, counts, n) -> FitResult:
+        """Maximum-likelihood fit of the free parameters to saddle-order histograms.
+
+        ``counts[i, m]`` is the number of packings of saddle order m observed at
+        friction ``mu[i]`` (rows need not have distinct mu; rows without
+        packings are ignored; columns beyond m_max are accepted only if empty,
+        and fewer than m_max + 1 columns mean zero counts at the missing m).
+
+        Likelihood (independent multinomial rows)::
+
+            log L(delta) = sum_i sum_m counts[i, m] log P_m(mu_i; delta)
+
+        reported without the parameter-free constant
+        sum_i log(n_i! / prod_m counts[i, m]!), which is in
+        ``info["log_likelihood_constant"]``.
+
+        The free parameter is t = log(delta).  Since d log P_m / dt =
+        -(m - <m>_i), the score is sum_i n_i (<m>_i(t) - mbar_i) and
+        d^2 log L / dt^2 = -sum_i n_i Var_i(m) < 0: log L is strictly concave in
+        t, and the MLE is the unique root of the score (Brent's method).  It
+        exists iff, over the rows with 0 < mu < inf, the observed sum of m lies
+        strictly between 0 and (number of packings) * m_max; otherwise
+        ``ValueError``.  Rows at mu = 0 or inf carry no information on delta.
+
+        Uncertainty: the Fisher information in t, I = sum_i n_i Var_i(m) at the
+        MLE (observed = expected here, since the second derivative does not
+        depend on the counts); sigma_t = I^(-1/2) is
+        ``info["log_delta_error"]`` and the reported error of delta is
+        delta * sigma_t.
+
+        Goodness of fit: Pearson X^2 = sum (O - E)^2 / E with E = n_i P_m(mu_i).
+        Cells with E < 5 are pooled: in each row, with m_lo..m_hi the first and
+        last m having E >= 5, the tails m < m_lo and m > m_hi are added to the
+        end cells m_lo and m_hi (P_m is log-concave in m for both c_m, so the
+        cells with E >= 5 are contiguous); every cell used then has E >= 5 and
+        the cells of a row still sum to n_i.  Rows with no cell of E >= 5 are
+        left out.  dof = sum over rows used of (cells - 1), minus the number of
+        free parameters.
+
+        ``info`` also records the model as configured (``info["model"]``, whose
+        delta is the starting value), N, N_c^0, m_max, the packing and row
+        counts, and the chi-square bookkeeping; all values are JSON-ready.
+
+        Raises ``ValueError`` for negative or non-integer counts, counts beyond
+        m_max, shape mismatches, observations the model gives probability zero
+        (m > 0 at mu = 0, m < m_max at mu = inf), no packings at all, or a free
+        delta without a finite MLE.
+        """
+        nc0, m_max = saddle_range(n)
+        mu = check_mu(mu)
+        counts = _check_counts(counts, mu.size, m_max)
+        n_row = counts.sum(axis=1)
+        keep = n_row > 0
+        mu, counts, n_row = mu[keep], counts[keep], n_row[keep]
+        if mu.size == 0:
+            raise ValueError("no packings in counts: nothing to fit")
+        m = np.arange(m_max + 1, dtype=float)
+        zero_mu = mu == 0
+        inf_mu = np.isinf(mu)
+        if counts[zero_mu][:, 1:].any():
+            raise ValueError("packings with m > 0 at mu = 0: the model gives them probability zero")
+        if counts[inf_mu][:, :-1].any():
+            raise ValueError(f"packings with m < m_max = {m_max} at mu = inf: the model gives them probability zero")
+
+        free = list(self.params.fit_params)
+        log_delta = math.log(self.params.delta)
+        inner = ~(zero_mu | inf_mu)
+        info: dict = {}
+        if "delta" in free:
+            log_delta = self._solve_log_delta(mu[inner], counts[inner], n_row[inner], n, m, log_delta)
+
+        logp = self.log_probabilities(mu, n, log_delta)
+        p = np.exp(logp)
+        mean = p @ m
+        var = np.clip(p @ (m * m) - mean * mean, 0.0, None)
+        fisher = float(np.sum(n_row * var))
+        log_like = float(np.sum(counts[counts > 0] * logp[counts > 0]))
+        constant = float(np.sum(gammaln(n_row + 1.0)) - np.sum(gammaln(counts + 1.0)))
+        x2, dof_cells, cells, rows = _pearson_pooled(counts, n_row[:, None] * p)
+        dof = dof_cells - len(free)
+
+        params: dict[str, float] = {}
+        errors: dict[str, float] = {}
+        delta = math.exp(log_delta)
+        if "delta" in free:
+            sigma_t = 1.0 / math.sqrt(fisher)
+            params["delta"] = delta
+            errors["delta"] = delta * sigma_t
+            info["log_delta_error"] = sigma_t
+        info.update(
+            model=self.describe(),
+            n=int(n),
+            n_c0=nc0,
+            m_max=m_max,
+            delta=delta,
+            log_delta=log_delta,
+            fisher_information_log_delta=fisher,
+            n_packings=int(n_row.sum()),
+            n_rows=int(mu.size),
+            log_likelihood_constant=constant,
+            likelihood="sum_i sum_m counts[i,m] log P_m(mu_i) (multinomial, constant omitted)",
+            chi2_rule=(f"Pearson; per row, tails with E < {CHI2_MIN_EXPECTED:g} pooled into the first/last "
+                       "cell with E >= 5; dof = sum_rows (cells - 1) - free parameters"),
+            chi2_cells=cells,
+            chi2_rows=rows,
+            chi2_p_value=float(chi2_distribution.sf(x2, dof)) if dof > 0 else None,
+            free_params=free,
+        )
+        return FitResult(params=params, errors=errors, log_likelihood=log_like, chi2=x2, dof=int(dof), info=info)
+
+    def _solve_log_delta(self, mu, counts, n_row, n, m, start: float) -> float:
+        """Root in t = log(delta) of the score sum_i n_i (<m>_i(t) - mbar_i)."""
+        if mu.size == 0:
+            raise ValueError("delta is free but there are no packings at 0 < mu < inf: delta is not determined")
+        m_max = m.size - 1
+        observed = float(np.sum(counts @ m))
+        total = float(n_row.sum())
+        if observed == 0.0:
+            raise ValueError("every packing at 0 < mu < inf has m = 0: the likelihood grows without bound "
+                             "as delta -> inf, so there is no finite maximum-likelihood delta")
+        if observed == total * m_max:
+            raise ValueError(f"every packing at 0 < mu < inf has m = m_max = {m_max}: the likelihood grows "
+                             "without bound as delta -> 0, so there is no finite maximum-likelihood delta")
+
+        def score(t: float) -> float:
+            p = np.exp(self.log_probabilities(mu, n, t))
+            return float(np.sum(n_row * (p @ m))) - observed
+
+        # The score decreases strictly in t; expand a bracket around the start.
+        lo = hi = start
+        s_lo = s_hi = score(start)
+        if s_lo == 0.0:
+            return start
+        step = 1.0
+        while s_lo < 0.0:
+            hi, s_hi = lo, s_lo
+            lo = start - step
+            s_lo = score(lo)
+            step *= 2.0
+        while s_hi > 0.0:
+            lo, s_lo = hi, s_hi
+            hi = start + step
+            s_hi = score(hi)
+            step *= 2.0
+        if s_lo == 0.0:
+            return lo
+        if s_hi == 0.0:
+            return hi
+        return float(brentq(score, lo, hi, xtol=1e-13, rtol=4 * np.finfo(float).eps, maxiter=500))
+
+
+def _check_counts(counts, n_rows: int, m_max: int) -> np.ndarray:
+    """Validate a histogram matrix; return it as float with m_max + 1 columns."""
+    c = np.asarray(counts)
+    if c.ndim != 2 or c.shape[0] != n_rows:
+        raise ValueError(f"counts must have shape (len(mu), m_max + 1) = ({n_rows}, {m_max + 1}), got {c.shape}")
+    c = c.astype(float)
+    if not np.isfinite(c).all() or (c < 0).any() or (c != np.round(c)).any():
+        raise ValueError("counts must be non-negative integers")
+    if c.shape[1] > m_max + 1:
+        extra = np.nonzero(c[:, m_max + 1:].sum(axis=0))[0]
+        if extra.size:
+            raise ValueError(f"counts at m = {(extra + m_max + 1).tolist()} exceed m_max = {m_max}")
+        c = c[:, : m_max + 1]
+    elif c.shape[1] < m_max + 1:
+        c = np.pad(c, ((0, 0), (0, m_max + 1 - c.shape[1])))
+    return c
+
+
+def _pearson_pooled(observed: np.ndarray, expected: np.ndarray) -> tuple[float, int, int, int]:
+    """Pearson X^2 with tail pooling (see :meth:`PowerSeries.fit`).
+
+    Returns ``(X^2, sum_rows (cells - 1), cells used, rows used)``.
+    """
+    x2, dof, cells, rows = 0.0, 0, 0, 0
+    for o, e in zip(observed, expected):
+        big = np.nonzero(e >= CHI2_MIN_EXPECTED)[0]
+        if big.size == 0:
+            continue
+        lo, hi = big[0], big[-1]
+        eo = e[lo: hi + 1].copy()
+        oo = o[lo: hi + 1].copy()
+        eo[0] += e[:lo].sum()
+        oo[0] += o[:lo].sum()
+        eo[-1] += e[hi + 1:].sum()
+        oo[-1] += o[hi + 1:].sum()
+        x2 += float(np.sum((oo - eo) ** 2 / eo))
+        dof += eo.size - 1
+        cells += eo.size
+        rows += 1
+    return x2, dof, cells, rows
+
+
+@hookimpl
+def families_plugins():
+    return [PowerSeries]
