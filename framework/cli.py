@@ -153,7 +153,10 @@ def _print_summary(store, exp):
 def cmd_plugins(args) -> int:
     from framework.plugins import default_registry
 
-    for kind, plugins in default_registry().all().items():
+    reg = default_registry()
+    for name, err in reg.load_errors.items():
+        print(f"broken entry point {name}: {err}")
+    for kind, plugins in reg.all().items():
         print(f"{kind}:")
         for name, cls in sorted(plugins.items()):
             print(f"  {name}  ({cls.__module__}.{cls.__qualname__})")

@@ -20,6 +20,7 @@ this mechanism.  Lookup is by ``(kind, name)``; an unknown name raises
 """
 from __future__ import annotations
 
+import warnings
 from functools import lru_cache
 from importlib.metadata import entry_points
 
@@ -59,8 +60,11 @@ class Registry:
     def __init__(self, modules: list | None = None, load_entry_points: bool = True):
         self.pm = pluggy.PluginManager(PROJECT)
         self.pm.add_hookspecs(HookSpecs)
+        # entry point name -> error, for plugins that failed to import; one
+        # broken third-party plugin must not take the others down with it
+        self.load_errors: dict[str, str] = {}
         if load_entry_points:
-            self.pm.load_setuptools_entrypoints(ENTRY_POINT_GROUP)
+            self._load_entry_points()
         for m in modules or ():
             if not self.pm.is_registered(m):
                 self.pm.register(m)
@@ -73,6 +77,18 @@ class Registry:
                 if other is not None and other is not cls:
                     raise TypeError(f"two {cls.kind} plugins are named {cls.name!r}: {other!r} and {cls!r}")
                 self._by_kind[cls.kind][cls.name] = cls
+
+    def _load_entry_points(self) -> None:
+        for ep in sorted(entry_points(group=ENTRY_POINT_GROUP), key=lambda e: e.name):
+            try:
+                module = ep.load()
+            except Exception as exc:  # noqa: BLE001 - reported, not hidden
+                self.load_errors[ep.name] = f"{type(exc).__name__}: {exc}"
+                warnings.warn(f"families plugin entry point {ep.name!r} ({ep.value}) failed to load: {exc}",
+                              RuntimeWarning, stacklevel=3)
+                continue
+            if not self.pm.is_registered(module):
+                self.pm.register(module, name=ep.name)
 
     def names(self, kind: str) -> list[str]:
         return sorted(self._by_kind[kind])

@@ -103,8 +103,9 @@ class PackingRow(Base):
     n_prime: Mapped[int] = mapped_column(Integer)
     mu: Mapped[float] = mapped_column(Float, index=True)
     phi: Mapped[float] = mapped_column(Float)
-    energy: Mapped[float] = mapped_column(Float)
-    pressure: Mapped[float] = mapped_column(Float)
+    # SQLite stores NaN as NULL: nullable, read back as NaN
+    energy: Mapped[float | None] = mapped_column(Float, nullable=True)
+    pressure: Mapped[float | None] = mapped_column(Float, nullable=True)
     n_contacts: Mapped[int] = mapped_column(Integer)
     saddle_order: Mapped[int] = mapped_column(Integer, index=True)
     z: Mapped[float] = mapped_column(Float)
@@ -264,9 +265,13 @@ def row_packing(row: PackingRow):
     from framework.packing import Packing
 
     return Packing(decode_array(row.positions), decode_array(row.diameters), decode_array(row.box),
-                   energy=row.energy, pressure=row.pressure, mu=row.mu, angles=decode_array(row.angles),
+                   energy=_nan(row.energy), pressure=_nan(row.pressure), mu=row.mu, angles=decode_array(row.angles),
                    history=_decode_dict(row.history), contact_forces=_decode_dict(row.contact_forces),
                    meta=dict(row.meta or {}, packing_id=row.id))
+
+
+def _nan(x):
+    return float("nan") if x is None else x
 
 
 def _encode_dict(d: dict | None) -> bytes | None:

@@ -1,0 +1,41 @@
+"""Shared fixtures: temporary databases and small experiment files."""
+from __future__ import annotations
+
+import textwrap
+import warnings
+
+import numpy as np
+import pytest
+
+# entry points of plugins being developed elsewhere may be missing in a
+# checkout; the registry reports them, the tests need not see the warning
+warnings.filterwarnings("ignore", message="families plugin entry point", category=RuntimeWarning)
+
+
+@pytest.fixture
+def db_url(tmp_path):
+    return f"sqlite:///{tmp_path / 'test.db'}"
+
+
+@pytest.fixture
+def write_yaml(tmp_path):
+    def write(text: str, name: str = "exp.yaml"):
+        path = tmp_path / name
+        path.write_text(textwrap.dedent(text))
+        return path
+    return write
+
+
+SMALL = """
+name: small
+kind: jamming_ensemble
+seed: 3
+n: 6
+trials: 24
+trials_per_unit: 6
+"""
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(12345)

@@ -1,0 +1,59 @@
+"""The command line end to end on a small experiment."""
+import csv
+import io
+import json
+
+import numpy as np
+
+from framework.cli import main
+
+from conftest import SMALL
+
+
+def run(db, *args):
+    return main(["--db", db, *args])
+
+
+def test_run_query_plot_export(write_yaml, db_url, tmp_path, capsys):
+    path = write_yaml(SMALL + f"figures: [q2_phi]\nfigure_dir: {tmp_path}/figs\n")
+    assert run(db_url, "run", str(path), "--no-progress") == 0
+    out = capsys.readouterr().out
+    assert "N_s" in out and (tmp_path / "figs" / "small_q2_phi.png").stat().st_size > 1000
+
+    assert run(db_url, "query", "families", "-e", "small", "--format", "csv") == 0
+    rows = list(csv.DictReader(io.StringIO(capsys.readouterr().out)))
+    assert sum(int(r["found"]) for r in rows) == 24
+
+    assert run(db_url, "query", "--sql", "SELECT COUNT(*) AS c FROM packings", "--format", "csv") == 0
+    assert capsys.readouterr().out.split() == ["c", "24"]
+
+    assert run(db_url, "export", "small", "--family", "0", "--format", "json") == 0
+    doc = json.loads(capsys.readouterr().out)
+    pos, d, box = np.array(doc["positions"]), np.array(doc["diameters"]), np.array(doc["box"])
+    # anyone can check a stored packing: every listed contact overlaps
+    for i, j, a, b in doc["contacts"]:
+        dr = pos[j] - pos[i]
+        dr -= box * np.round(dr / box)
+        dr += np.array([a, b]) * box
+        assert np.hypot(*dr) < 0.5 * (d[i] + d[j])
+    assert len(doc["contacts"]) >= doc["n_contacts"]  # rattler contacts are listed too
+
+    xyz = tmp_path / "p.xyz"
+    assert run(db_url, "export", "small", "--packing", "1", "--format", "xyz", "-o", str(xyz)) == 0
+    lines = xyz.read_text().splitlines()
+    assert int(lines[0]) == 6 and "Lattice=" in lines[1] and len(lines) == 8
+
+    assert run(db_url, "plot", "q2_phi", "small", "-o", str(tmp_path / "again.png")) == 0
+    assert (tmp_path / "again.png").exists()
+    assert run(db_url, "experiments") == 0
+    assert "small" in capsys.readouterr().out
+    assert run(db_url, "plugins") == 0
+    assert "frictionless" in capsys.readouterr().out
+
+
+def test_query_errors_exit_2(db_url, capsys):
+    assert run(db_url, "query", "nonsense", "-e", "x") == 2
+    assert "summary" in capsys.readouterr().err
+    assert run(db_url, "query", "--sql", "SELECT * FROM nowhere") == 2
+    assert run(db_url, "plot", "q2_phi", "missing") == 2
+    assert run(db_url, "compare", "a", "b") == 2

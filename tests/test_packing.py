@@ -1,0 +1,122 @@
+"""Geometry of the periodic cell: contacts, rattlers, counts and invariants."""
+import numpy as np
+import pytest
+
+from framework.packing import (ContactNetwork, Packing, backbone_mask, bidisperse_diameters, box_for_fraction,
+                               distance_matrix, find_contacts, group_distinct, minimum_image, observe,
+                               q2_invariant, spectrum)
+
+
+def brute_force_contacts(pos, diam, box):
+    """Every image in a 5x5 block, no cleverness: the reference."""
+    out = set()
+    n = len(pos)
+    for i in range(n):
+        for j in range(i + 1, n):
+            base = minimum_image(pos[j] - pos[i], box)
+            for a in range(-2, 3):
+                for b in range(-2, 3):
+                    d = np.hypot(*(base + np.array([a, b]) * box))
+                    if d < 0.5 * (diam[i] + diam[j]):
+                        out.add((i, j, a, b))
+    return out
+
+
+@pytest.mark.parametrize("n, phi", [(4, 0.86), (6, 0.9), (30, 0.85)])
+def test_contacts_match_brute_force_including_second_images(n, phi, rng):
+    # N = 4 at phi = 0.86 has a cell side (2.3) below 2 s_max (2.8): one pair
+    # can touch through two images, which must be two contacts
+    diam = bidisperse_diameters(n)
+    box = box_for_fraction(diam, phi)
+    for _ in range(20):
+        pos = rng.random((n, 2)) * box
+        pairs, shifts, branch, dist = find_contacts(pos, diam, box)
+        got = {(int(i), int(j), int(a), int(b)) for (i, j), (a, b) in zip(pairs, shifts)}
+        assert got == brute_force_contacts(pos, diam, box)
+        np.testing.assert_allclose(np.hypot(branch[:, 0], branch[:, 1]), dist, rtol=1e-14)
+
+
+def test_two_image_contact_exists_in_small_cell():
+    diam = np.array([1.4, 1.4])
+    box = np.array([2.5, 10.0])
+    pos = np.array([[0.0, 0.0], [1.25, 0.0]])  # touches through +x and -x images
+    pairs, shifts, _, dist = find_contacts(pos, diam, box)
+    assert sorted(map(tuple, shifts.tolist())) == [(-1, 0), (0, 0)]
+    np.testing.assert_allclose(dist, 1.25)
+
+
+def test_rattlers_removed_iteratively():
+    # disk 3 has two contacts (0, 4); disk 4 then has only disk 3 and 2 ... chain collapses
+    pairs = np.array([[0, 1], [0, 2], [1, 2], [0, 3], [1, 3], [2, 3], [3, 4], [4, 5]])
+    alive = backbone_mask(6, pairs, 3)
+    # 0,1,2,3 form a complete graph (3 contacts each); 4 has 2, 5 has 1 -> removed
+    assert alive.tolist() == [True, True, True, True, False, False]
+    alive2 = backbone_mask(6, pairs, 2)
+    # frictional threshold: 5 has one contact and goes; then 4 has one and goes
+    assert alive2.tolist() == [True, True, True, True, False, False]
+    chain = np.array([[0, 1], [1, 2], [2, 3]])
+    assert not backbone_mask(4, chain, 2).any()  # a chain unravels completely
+
+
+def test_counts_of_network():
+    pos = np.zeros((4, 2))
+    pk = Packing(pos, np.ones(4), np.array([10.0, 10.0]))
+    net = ContactNetwork(pk.positions, pk.diameters, pk.box, np.array([[0, 1], [0, 2], [1, 2], [0, 3], [1, 3], [2, 3]]),
+                         np.zeros((6, 2), int), np.ones((6, 2)), np.ones(6), np.ones(4, bool), 3)
+    assert (net.n_prime, net.n_contacts, net.isostatic_contacts, net.saddle_order) == (4, 6, 7, 1)
+    assert net.z == pytest.approx(3.0)
+
+
+def _random_packing(rng, n=10):
+    diam = bidisperse_diameters(n)
+    box = box_for_fraction(diam, 0.8)
+    return rng.random((n, 2)) * box, box
+
+
+def test_q2_invariant_under_translation_rotation_reflection_relabelling(rng):
+    pos, box = _random_packing(rng)
+    q = q2_invariant(distance_matrix(pos, box))
+    spec = spectrum(distance_matrix(pos, box))
+    L = box[0]
+    moved = np.mod(pos + rng.random(2) * box, box)                # translation (with wrap)
+    rotated = np.mod(np.stack([pos[:, 1], -pos[:, 0]], 1), L)     # 90 degrees: a symmetry of the square cell
+    mirrored = np.mod(np.stack([-pos[:, 0], pos[:, 1]], 1), L)    # reflection
+    perm = rng.permutation(len(pos))
+    for other in (moved, rotated, mirrored, pos[perm]):
+        dm = distance_matrix(other, box)
+        # sums of ~100 distances of O(1): round-off ~1e-13 relative
+        assert q2_invariant(dm) == pytest.approx(q, rel=1e-12)
+        np.testing.assert_allclose(spectrum(dm), spec, atol=1e-10)
+    # and it is not a constant: moving one disk changes it
+    pos2 = pos.copy()
+    pos2[0] += 0.3
+    assert abs(q2_invariant(distance_matrix(pos2, box)) - q) > 1e-3
+
+
+def test_q2_matches_definition(rng):
+    pos, box = _random_packing(rng, 6)
+    d = distance_matrix(pos, box)
+    assert q2_invariant(d) == pytest.approx((np.trace(d) ** 2 - np.trace(d @ d)) / 2)
+    assert q2_invariant(d) == pytest.approx(-np.sum(np.triu(d, 1) ** 2))  # tr D = 0
+
+
+def test_group_distinct_merges_within_tolerance_only():
+    s = [np.array([1.0, 2.0]), np.array([1.0, 2.0 + 1e-7]), np.array([1.0, 2.1]), np.array([1.0, 2.0])]
+    labels = group_distinct(np.array([0.8, 0.8 + 1e-8, 0.8, 0.81]), s, np.array([6, 6, 6, 6]))
+    assert labels.tolist() == [0, 0, 1, 2]
+    labels = group_distinct(np.array([0.8, 0.8]), s[:2], np.array([6, 5]))
+    assert labels.tolist() == [0, 1]  # a rattler more is another packing
+
+
+def test_bidisperse_rejects_odd_n():
+    with pytest.raises(ValueError, match="even"):
+        bidisperse_diameters(7)
+
+
+def test_observe_uses_backbone_only(rng):
+    diam = bidisperse_diameters(6)
+    box = box_for_fraction(diam, 0.3)
+    pos = rng.random((6, 2)) * box
+    net, obs = observe(Packing(pos, diam, box), 3)
+    assert obs.n_prime == net.n_prime
+    assert obs.spectrum.shape == (obs.n_prime,)

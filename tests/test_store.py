@@ -1,0 +1,102 @@
+"""The result database: bit-exact arrays, one transaction per unit, resume, determinism."""
+import json
+
+import numpy as np
+import pytest
+
+from framework.cli import compare_rows, main
+from framework.execution import ProcessExecutor, SerialExecutor
+from framework.experiments import load, run_experiment
+from framework.packing import Packing, observe
+from framework.store import PackingRow, Store, WorkUnit, decode_array, encode_array, packing_row, row_packing
+
+from conftest import SMALL
+
+
+def test_arrays_round_trip_bit_for_bit(rng):
+    for a in (rng.random((7, 2)), np.array([np.nan, -0.0, np.inf, 5e-324]), np.arange(12, dtype=np.int64).reshape(3, 4),
+              np.zeros((0, 2)), rng.random(3).astype(np.float32)):
+        b = decode_array(encode_array(a))
+        assert b.dtype == a.dtype and b.shape == a.shape and b.tobytes() == a.tobytes()
+
+
+def test_packing_round_trip_through_database(db_url, rng):
+    store = Store(db_url)
+    pos = rng.random((6, 2)) * 3
+    hist = {"pairs": np.array([[0, 1]]), "shifts": np.zeros((1, 2), np.int64), "u_t": np.array([1e-9 / 3])}
+    pk = Packing(pos, np.ones(6), np.array([3.0, 3.0]), energy=1e-16 / 3, angles=rng.random(6), history=hist,
+                 meta={"status": "jammed"})
+    net, obs = observe(pk, 3)
+    from framework.store import Experiment
+    with store.transaction() as s:
+        e = Experiment(name="x", kind="k", config={}, config_hash="h", code_version="0")
+        s.add(e)
+        s.flush()
+        u = WorkUnit(experiment_id=e.id, key="u", seed=1, status="done", seconds=0.0, host="h")
+        s.add(u)
+        s.flush()
+        s.add(packing_row(pk, net, obs, experiment_id=e.id, unit_id=u.id, trial=0))
+    row = store.packings(e.id)[0]
+    back = row_packing(row)
+    for name in ("positions", "diameters", "box", "angles"):
+        assert getattr(back, name).tobytes() == getattr(pk, name).tobytes()
+    assert back.energy == pk.energy
+    for k in hist:
+        assert back.history[k].tobytes() == hist[k].tobytes()
+
+
+def test_resume_skips_stored_units_and_a_failed_unit_leaves_no_rows(write_yaml, db_url, monkeypatch):
+    cfg = load(write_yaml(SMALL))
+    store = Store(db_url)
+    from framework.kinds.jamming_ensemble import JammingEnsemble
+
+    calls = []
+    original = JammingEnsemble.persist
+
+    def flaky(self, session, exp, unit_row, result):
+        calls.append(unit_row.key)
+        original(self, session, exp, unit_row, result)
+        if len(calls) == 2:
+            raise RuntimeError("power cut")  # mid-transaction, after rows were added
+
+    monkeypatch.setattr(JammingEnsemble, "persist", flaky)
+    with pytest.raises(RuntimeError):
+        run_experiment(cfg, store, progress=False)
+    exp = store.find_experiment("small")
+    assert len(store.done_units(exp.id)) == 1
+    assert len(store.packings(exp.id)) == 6        # the second unit's rows rolled back
+    monkeypatch.setattr(JammingEnsemble, "persist", original)
+    exp = run_experiment(cfg, store, progress=False)
+    assert exp.status == "done"
+    assert len(store.done_units(exp.id)) == 4 and len(store.packings(exp.id)) == 24
+    # and the resumed run equals a run from scratch
+    fresh = Store(db_url.replace("test.db", "fresh.db"))
+    run_experiment(cfg, fresh, progress=False)
+    a = [r.positions for r in store.packings(exp.id)]
+    b = [r.positions for r in fresh.packings(fresh.find_experiment("small").id)]
+    assert a == b
+
+
+def test_serial_and_two_processes_give_identical_packings(write_yaml, tmp_path):
+    cfg = load(write_yaml(SMALL))
+    serial, parallel = Store(f"sqlite:///{tmp_path}/s.db"), Store(f"sqlite:///{tmp_path}/p.db")
+    run_experiment(cfg, serial, SerialExecutor(), progress=False)
+    run_experiment(cfg, parallel, ProcessExecutor(2), progress=False)
+    rs = serial.packings(serial.find_experiment("small").id)
+    rp = parallel.packings(parallel.find_experiment("small").id)
+    assert len(rs) == len(rp) == 24
+    for a, b in zip(rs, rp):
+        assert (a.positions, a.box, a.contacts, a.energy) == (b.positions, b.box, b.contacts, b.energy)
+
+
+def test_compare_same_config_different_seed(write_yaml, db_url):
+    store = Store(db_url)
+    run_experiment(load(write_yaml(SMALL)), store, progress=False)
+    run_experiment(load(write_yaml(SMALL.replace("name: small", "name: other").replace("seed: 3", "seed: 9"))),
+                   store, progress=False)
+    rows = {(r[0], r[1]): r for r in compare_rows(store, "small", "other")}
+    z = rows[("z_mean", json.dumps({"mu": 0.0, "n": 6}))]
+    assert z[4] == pytest.approx(z[3] - z[2])
+    assert z[5] >= 0
+    # isostatic in both: the difference in <z> is within a few errors (N' varies only by rattlers)
+    assert abs(z[4]) <= 5 * z[5] + 1e-12
