@@ -10,7 +10,10 @@ Tables (documented in docs/database.md, stable for SQL and pandas users):
 * ``observables``  named results per experiment and parameter value (value,
   error, count), the rows ``families compare`` sets side by side;
 * ``mu_min``       minimum friction of a packing per estimator;
-* ``fits``         fitted model parameters and goodness of fit.
+* ``fits``         fitted model parameters and goodness of fit;
+* ``branches``, ``branch_points``  spring-network families (points are packings);
+* ``volumes``      V_m(mu) per experiment, m, mu and measure;
+* ``benchmarks``   speed/accuracy trade-off points.
 
 A work unit commits in one transaction with all its rows.  The default is
 an SQLite file; any SQLAlchemy URL (``--db`` or ``FAMILIES_DB``) works.
@@ -163,6 +166,64 @@ class FitRow(Base):
     info: Mapped[dict | None] = mapped_column(JSON, nullable=True)
 
 
+class BranchRow(Base):
+    """An m-dimensional branch (m = 1 line, m = 2 sheet) of a spring-network family."""
+
+    __tablename__ = "branches"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    experiment_id: Mapped[int] = mapped_column(ForeignKey("experiments.id", ondelete="CASCADE"), index=True)
+    unit_id: Mapped[int] = mapped_column(ForeignKey("work_units.id", ondelete="CASCADE"), index=True)
+    parent_packing_id: Mapped[int] = mapped_column(Integer, index=True)   # packings.id of the m = 0 parent
+    m: Mapped[int] = mapped_column(Integer, index=True)
+    broken: Mapped[list] = mapped_column(JSON)            # [[i, j, shift_x, shift_y], ...] broken contacts
+    solver: Mapped[str] = mapped_column(String(50))
+    n_points: Mapped[int] = mapped_column(Integer)
+    end_reason: Mapped[str] = mapped_column(String(100))
+    measure: Mapped[float | None] = mapped_column(Float, nullable=True)   # arc length / area in configuration space
+    genuine: Mapped[bool] = mapped_column(default=True)   # False when broken contacts make rattlers (lower order)
+    info: Mapped[dict | None] = mapped_column(JSON, nullable=True)
+
+
+class BranchPointRow(Base):
+    """One grid point of a branch; its packing is a row of ``packings``."""
+
+    __tablename__ = "branch_points"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    branch_id: Mapped[int] = mapped_column(ForeignKey("branches.id", ondelete="CASCADE"), index=True)
+    packing_id: Mapped[int] = mapped_column(ForeignKey("packings.id", ondelete="CASCADE"), index=True)
+    index: Mapped[int] = mapped_column(Integer)
+    lambdas: Mapped[list] = mapped_column(JSON)           # r/s of each broken contact
+    arclength: Mapped[list | None] = mapped_column(JSON, nullable=True)  # continuation coordinates
+    mu_min: Mapped[float | None] = mapped_column(Float, nullable=True)
+    weight: Mapped[float | None] = mapped_column(Float, nullable=True)   # configuration-space measure element
+
+
+class VolumeRow(Base):
+    """V_m(mu): configuration-space measure of order-m points with mu_min <= mu."""
+
+    __tablename__ = "volumes"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    experiment_id: Mapped[int] = mapped_column(ForeignKey("experiments.id", ondelete="CASCADE"), index=True)
+    m: Mapped[int] = mapped_column(Integer)
+    mu: Mapped[float] = mapped_column(Float)
+    measure: Mapped[str] = mapped_column(String(30))      # "configuration" | "parameter"
+    volume: Mapped[float] = mapped_column(Float)
+    n_branches: Mapped[int] = mapped_column(Integer)
+
+
+class BenchmarkRow(Base):
+    """A measured trade-off point: seconds and error against the most accurate setting."""
+
+    __tablename__ = "benchmarks"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    experiment_id: Mapped[int] = mapped_column(ForeignKey("experiments.id", ondelete="CASCADE"), index=True)
+    subject: Mapped[str] = mapped_column(String(100))     # what was measured, e.g. "mu_min/monte_carlo"
+    setting: Mapped[dict]
+    seconds: Mapped[float] = mapped_column(Float)
+    error: Mapped[float | None] = mapped_column(Float, nullable=True)
+    info: Mapped[dict | None] = mapped_column(JSON, nullable=True)
+
+
 class Store:
     """Connection to a result database (created on first use)."""
 
@@ -214,7 +275,9 @@ class Store:
 
     def delete_experiment(self, experiment_id: int) -> None:
         with self.transaction() as s:
-            for table in (MuMinRow, FitRow, Observable, PackingRow, WorkUnit):
+            branch_ids = select(BranchRow.id).where(BranchRow.experiment_id == experiment_id)
+            s.query(BranchPointRow).filter(BranchPointRow.branch_id.in_(branch_ids)).delete()
+            for table in (MuMinRow, FitRow, Observable, VolumeRow, BenchmarkRow, BranchRow, PackingRow, WorkUnit):
                 s.query(table).filter(table.experiment_id == experiment_id).delete()
             s.query(Experiment).filter(Experiment.id == experiment_id).delete()
 
@@ -306,4 +369,4 @@ def parameters_key(**params) -> str:
 
 
 __all__ = ["Store", "StoreError", "Experiment", "WorkUnit", "PackingRow", "Observable", "MuMinRow",
-           "FitRow", "encode_array", "decode_array", "packing_row", "row_packing", "parameters_key", "OperationalError", "host"]
+           "FitRow", "BranchRow", "BranchPointRow", "VolumeRow", "BenchmarkRow", "encode_array", "decode_array", "packing_row", "row_packing", "parameters_key", "OperationalError", "host"]

@@ -60,12 +60,24 @@ def _pair_images(i, j, dx, dy, s, lx, ly, F):
 
 
 @njit(cache=True)
+def _max(a):
+    m = a[0]
+    for x in a:
+        if x > m:
+            m = x
+    return m
+
+
+@njit(cache=True)
 def forces_all_pairs(pos, diam, box, lp, F):
     n = pos.shape[0]
     lx = box[0]
     ly = box[1]
     F[:, :] = 0.0
     e = 0.0
+    # second images can touch only in a cell narrower than 2 max(s); the
+    # check costs ~5x per pair, so it runs only where it is needed
+    small = min(lx, ly) < 2.0 * _max(diam)
     for i in range(n - 1):
         xi = pos[i, 0]
         yi = pos[i, 1]
@@ -75,7 +87,11 @@ def forces_all_pairs(pos, diam, box, lp, F):
             dy = pos[j, 1] - yi
             dx -= lx * np.rint(dx / lx)
             dy -= ly * np.rint(dy / ly)
-            e += _pair_images(i, j, dx, dy, 0.5 * (di + diam[j]), lx, ly, F)
+            s = 0.5 * (di + diam[j])
+            if small:
+                e += _pair_images(i, j, dx, dy, s, lx, ly, F)
+            elif dx * dx + dy * dy < s * s:
+                e += _pair(i, j, dx, dy, s, F)
     return e
 
 
@@ -137,8 +153,8 @@ class FrictionlessParams(Params):
     neighbor: Literal["auto", "all_pairs", "cells"] = Field(
         "auto", description="pair search: all pairs, linked cells, or chosen from N")
     cells_from_n: int = Field(
-        128, ge=4, description="with neighbor=auto, use linked cells from this N on "
-        "(measured crossover, benchmarks/bench_kernels.py)")
+        64, ge=4, description="with neighbor=auto, use linked cells from this N on "
+        "(measured crossover, benchmarks/bench_jamming.py)")
 
 
 class Frictionless(ContactLaw):
