@@ -133,12 +133,13 @@ def cmd_run(args) -> int:
         return _fail(f"--workers must be >= 1 (got {args.workers})")
     exp = run_experiment(cfg, store, make_executor(args.executor, args.workers, args.scheduler),
                          progress=not args.no_progress, replace=args.replace)
-    kind = experiment_kinds()[cfg.kind]
-    print(f"experiment {exp.name!r} ({exp.kind}) done; database {store.url}")
-    _print_summary(store, exp)
-    for fig in cfg.figures:
-        path = kind.plots[fig](store, exp, cfg, Path(cfg.figure_dir) / f"{exp.name}_{fig}.png")
-        print(f"figure {fig}: {path}")
+    names = [s.name for s in experiment_kinds()[cfg.kind].stages(cfg)] + [exp.name]
+    for name in names:
+        row = store.find_experiment(name)
+        print(f"experiment {row.name!r} ({row.kind}) done; database {store.url}")
+        _print_summary(store, row)
+        for fig, path in (row.summary or {}).get("figures", {}).items():
+            print(f"figure {fig}: {path}")
     return 0
 
 

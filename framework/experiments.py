@@ -59,6 +59,10 @@ class ExperimentKind(ABC):
     def check(self, cfg: ExperimentConfig, store: Store) -> None:
         """Refuse a config that cannot run against this database (ConfigError)."""
 
+    def stages(self, cfg: ExperimentConfig, registry: Registry | None = None) -> list[ExperimentConfig]:
+        """Experiments to run, in order, before this one's own units (pipelines)."""
+        return []
+
 
 class ExperimentConflict(ValueError):
     pass
@@ -88,12 +92,15 @@ def execute_unit(kind_name: str, cfg_json: str, unit: Unit):
 
 
 def run_experiment(cfg: ExperimentConfig, store: Store, executor=None, progress: bool = True,
-                   replace: bool = False, registry: Registry | None = None) -> Experiment:
-    """Run (or resume) ``cfg`` and return its experiment row."""
+                   replace: bool = False, registry: Registry | None = None, figures: bool = True) -> Experiment:
+    """Run (or resume) ``cfg`` (and the stages of a pipeline first), draw its
+    figures when ``figures``, and return its experiment row."""
     from framework.execution import SerialExecutor, progress_bar
 
     reg = registry or default_registry()
     kind = experiment_kinds(reg)[cfg.kind]
+    for stage in kind.stages(cfg, reg):
+        run_experiment(stage, store, executor, progress, replace, reg, figures)
     kind.check(cfg, store)
     chash = cfg.config_hash()
     exp = store.find_experiment(cfg.name)
@@ -127,6 +134,11 @@ def run_experiment(cfg: ExperimentConfig, store: Store, executor=None, progress:
     finally:
         bar.close()
     summary = kind.finalize(store, exp, cfg)
+    if figures and cfg.figures:
+        from pathlib import Path
+
+        summary = dict(summary, figures={f: str(kind.plots[f](store, exp, cfg, Path(cfg.figure_dir) /
+                                                            f"{exp.name}_{f}.png")) for f in cfg.figures})
     with store.transaction() as s:
         row = s.get(Experiment, exp.id)
         row.status, row.finished, row.summary = "done", utcnow(), summary

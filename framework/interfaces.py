@@ -69,6 +69,21 @@ class ContactLaw(Plugin):
       ``kernel(pos, diam, box, law_params, forces_out) -> energy`` for
       conservative laws (all pairs or cell lists, chosen by the law from N and
       the box), and a float64 array of the law's parameters.
+    * A law with ``needs_rotation`` (and ``has_history``) hands out instead::
+
+          kernel(pos, vel, omega, dpos, dtheta, diam, box, law_params, state,
+                 forces_out, torques_out) -> energy
+
+      ``dpos`` (N, 2) and ``dtheta`` (N,) are the displacements and rotations
+      since the previous call (the caller zeroes them after each call; the
+      law advances its tangential history with them), ``vel``/``omega`` are
+      the current velocities (for velocity-dependent parts such as a
+      dashpot; zero in a static state), ``state`` is the opaque tuple of
+      arrays made by :meth:`new_state` (history and any neighbour list),
+      which the kernel updates in place.  The energy includes every stored
+      (e.g. tangential spring) energy.  :meth:`new_state` and
+      :meth:`history_of` convert between that tuple and the stored history
+      ``{pairs, shifts, u_t}`` (``find_contacts`` convention).
     """
 
     kind = "contact_law"
@@ -96,6 +111,15 @@ class ContactLaw(Plugin):
         cf = self.contact_forces(packing)
         return float(np.sum(cf["f_n"] * cf["distances"]) / (2.0 * np.prod(packing.box)))
 
+    def new_state(self, n: int, history: dict | None = None, positions=None, box=None) -> tuple:
+        """Kernel state of a law with history, optionally filled from a stored
+        ``history`` (which refers to ``positions`` and ``box``)."""
+        raise NotImplementedError(f"contact law {self.name!r} keeps no history")
+
+    def history_of(self, state: tuple, positions, box) -> dict:
+        """The stored form ``{pairs, shifts, u_t}`` of a kernel state."""
+        raise NotImplementedError(f"contact law {self.name!r} keeps no history")
+
     def uses(self) -> "ContactLaw":
         """The law that actually serves this scene (``mu = 0`` may be served
         by a frictionless law).  Default: itself."""
@@ -113,7 +137,9 @@ class RelaxResult:
     energy: float
     max_force: float
     steps: int
-    status: str  # "converged" | "below_floor" | "max_steps"
+    status: str  # "converged" | "below_floor" | "max_steps" | "capacity_exceeded"
+    angles: np.ndarray | None = None   # laws with rotations
+    history: dict | None = None        # laws with history: {pairs, shifts, u_t}
 
     @property
     def converged(self) -> bool:
@@ -135,10 +161,22 @@ class Minimizer(Plugin):
     learned what it needs: the state is unjammed at this density), and
     2 (not converged) at the step limit.  Enumerators compose this function
     inside their own numba loops; :meth:`relax` is the Python entry point.
+
+    For a law with ``needs_rotation`` the relax function is::
+
+        relax(force_kernel, pos, theta, diam, box, law_params, state, min_params, floor)
+            -> (energy, max_force, steps, status_code)
+
+    relaxing ``pos`` and ``theta`` (N,) in place and carrying the law's
+    ``state`` (history) through; ``max_force`` is the largest of the force
+    components and |torque| / radius.  Status 3 means the law's fixed-capacity
+    state (history slots, neighbour list) overflowed: the result is invalid.
+    A minimizer that cannot serve a law raises ``TypeError`` from
+    :meth:`kernel`.
     """
 
     kind = "minimizer"
-    STATUS = ("converged", "below_floor", "max_steps")
+    STATUS = ("converged", "below_floor", "max_steps", "capacity_exceeded")
 
     @abstractmethod
     def supports(self, law: ContactLaw) -> bool:
@@ -153,8 +191,15 @@ class Minimizer(Plugin):
         relax, mp = self.kernel(law)
         pos = np.array(packing.positions, dtype=np.float64, copy=True)
         fk, lp = law.force_kernel(packing.n, packing.box, packing.diameters)
-        e, fmax, steps, code = relax(fk, pos, packing.diameters, packing.box, lp, mp, floor)
-        return RelaxResult(pos, float(e), float(fmax), int(steps), self.STATUS[int(code)])
+        if not law.needs_rotation:
+            e, fmax, steps, code = relax(fk, pos, packing.diameters, packing.box, lp, mp, floor)
+            return RelaxResult(pos, float(e), float(fmax), int(steps), self.STATUS[int(code)])
+        theta = (np.zeros(packing.n) if packing.angles is None
+                 else np.array(packing.angles, dtype=np.float64, copy=True))
+        state = law.new_state(packing.n, packing.history, packing.positions, packing.box)
+        e, fmax, steps, code = relax(fk, pos, theta, packing.diameters, packing.box, lp, state, mp, floor)
+        return RelaxResult(pos, float(e), float(fmax), int(steps), self.STATUS[int(code)],
+                           angles=theta, history=law.history_of(state, pos, packing.box))
 
 
 # --------------------------------------------------------------------------
@@ -252,3 +297,9 @@ class ProbabilityModel(Plugin):
     @abstractmethod
     def fit(self, mu: np.ndarray, counts: np.ndarray, n: int) -> FitResult:
         """Fit free parameters to histograms ``counts[i, m]`` at ``mu[i]``."""
+
+    def with_fit(self, result: FitResult) -> "ProbabilityModel":
+        """A copy of this model with the fitted parameters of ``result``."""
+        params = self.params.model_dump()
+        params.update(result.params)
+        return type(self)(params)

@@ -6,5 +6,8 @@ from framework.plugins import hookimpl
 @hookimpl
 def families_experiment_kinds():
     from framework.kinds.jamming_ensemble import JammingEnsemble
+    from framework.kinds.pipeline import Pipeline
+    from framework.kinds.probability import ProbabilityFit, ZPrediction
+    from framework.kinds.stability import Stability
 
-    return [JammingEnsemble()]
+    return [JammingEnsemble(), Stability(), ProbabilityFit(), ZPrediction(), Pipeline()]

@@ -95,7 +95,7 @@ class JammingEnsemble(ExperimentKind):
     name = "jamming_ensemble"
     Config = JammingEnsembleConfig
     description = "packings at jamming onset over N and mu; distinct packings grouped"
-    plots = {"q2_phi": plotting.q2_phi}
+    plots = {"q2_phi": plotting.q2_phi, "z_mu": plotting.ensemble_z_mu, "P_m": plotting.ensemble_pm}
 
     def units(self, cfg, store):
         out = []

@@ -1,0 +1,219 @@
+"""The linear program ``G(phi)`` of a 2D friction cone of half-angle phi.
+
+For a balance problem (:mod:`framework.balance`, unknowns ``[f_n | f_t]``)::
+
+    G(phi) = min_{f, s} s
+      s.t.  A f = 0,  sum f_n = k  (mean normal force 1),  f_n >= 0,
+            +f_t,c cos phi - f_n,c sin phi <= s   for every contact c
+            -f_t,c cos phi - f_n,c sin phi <= s
+
+``G(phi) <= 0`` exactly when forces exist with ``|f_t| <= tan(phi) f_n``
+(contacts with ``f_n = 0`` then carry ``f_t = 0``).  G is non-increasing.
+Below the optimum angle it is positive and, by the envelope theorem,
+``dG/dphi = -D`` with ``D = sum_c y_c^+ (-f_t sin - f_n cos) + y_c^- (f_t sin - f_n cos)``
+built from the row duals ``y`` of the cone rows at the solution; :class:`ConeSolve`
+carries ``D`` so that a root finder can take Newton steps from below.
+
+Two backends with the same interface:
+
+* :class:`WarmConeModel` keeps one HiGHS instance, changes only the 4k cone
+  coefficients between angles and re-solves from the previous basis (a
+  handful of dual simplex pivots instead of a cold solve).  It uses the
+  ``highspy`` package when installed, else the HiGHS binding that scipy
+  ships (``scipy.optimize._highspy._core``, the same library scipy's
+  ``linprog`` calls).
+* :class:`LinprogConeModel` calls the public ``scipy.optimize.linprog``
+  (method "highs") cold for every angle: slower, no private API.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.optimize import linprog
+
+from framework.balance import BalanceProblem
+
+
+class LPSolveError(RuntimeError):
+    """HiGHS failed for a reason other than infeasibility."""
+
+
+@dataclass(frozen=True)
+class ConeSolve:
+    """One solve of ``G(phi)``: value, forces ``[f_n | f_t]`` and ``D = -dG/dphi``."""
+
+    phi: float
+    value: float
+    forces: np.ndarray
+    descent: float
+
+
+def _cone_slope(phi: float, fn: np.ndarray, ft: np.ndarray, y_plus: np.ndarray, y_minus: np.ndarray) -> float:
+    c, s = math.cos(phi), math.sin(phi)
+    return float(np.sum(y_plus * (-ft * s - fn * c)) + np.sum(y_minus * (ft * s - fn * c)))
+
+
+def _stacked_matrix(prob: BalanceProblem, phi: float) -> sp.csc_matrix:
+    """Rows ``[A f = 0 | sum f_n = k | cone +  | cone -]``, columns ``[f_n | f_t | s]``."""
+    k = prob.k
+    a = prob.matrix.tocsr()
+    eye = sp.identity(k, format="csr")
+    ones = sp.csr_matrix(np.ones((k, 1)))
+    c, s = math.cos(phi), math.sin(phi)
+    norm_row = sp.csr_matrix((np.ones(k), (np.zeros(k, dtype=np.int64), np.arange(k))), shape=(1, 2 * k + 1))
+    m = sp.vstack([sp.hstack([a, sp.csr_matrix((a.shape[0], 1))]), norm_row,
+                   sp.hstack([-s * eye, c * eye, -ones]),
+                   sp.hstack([-s * eye, -c * eye, -ones])]).tocsc()
+    m.sort_indices()
+    return m
+
+
+def _frictionless(prob: BalanceProblem, tol: float) -> np.ndarray | None:
+    """Normal forces alone (f_t = 0, torque rows void) balancing every disk,
+    with mean 1; ``None`` if there are none."""
+    k = prob.k
+    an = prob.matrix.tocsr()[:2 * prob.n_disks, :k]
+    a_eq = sp.vstack([an, sp.csr_matrix(np.ones((1, k)))]).tocsc()
+    b_eq = np.zeros(a_eq.shape[0])
+    b_eq[-1] = float(k)
+    res = linprog(np.zeros(k), A_eq=a_eq, b_eq=b_eq, bounds=[(0.0, None)] * k, method="highs",
+                  options=dict(primal_feasibility_tolerance=tol, dual_feasibility_tolerance=tol))
+    if res.status == 2:
+        return None
+    if res.status != 0:
+        raise LPSolveError(f"HiGHS failed on the frictionless problem: {res.message}")
+    return np.concatenate([res.x, np.zeros(k)])
+
+
+class LinprogConeModel:
+    """``G(phi)`` by a cold ``scipy.optimize.linprog`` solve per angle."""
+
+    name = "linprog"
+
+    def __init__(self, prob: BalanceProblem, tol: float):
+        k = prob.k
+        self.prob, self.k, self.tol = prob, k, tol
+        r = prob.matrix.shape[0]
+        self.a_eq = _stacked_matrix(prob, 0.0)[:r + 1]
+        self.b_eq = np.zeros(r + 1)
+        self.b_eq[-1] = float(k)
+        self._r = r
+        self.c = np.zeros(2 * k + 1)
+        self.c[-1] = 1.0
+        self.bounds = [(0.0, None)] * k + [(None, None)] * (k + 1)
+        self.n_solves = 0
+
+    def solve(self, phi: float) -> ConeSolve | None:
+        self.n_solves += 1
+        k, r = self.k, self._r
+        a_ub = _stacked_matrix(self.prob, phi)[r + 1:]
+        res = linprog(self.c, A_ub=a_ub, b_ub=np.zeros(2 * k), A_eq=self.a_eq, b_eq=self.b_eq,
+                      bounds=self.bounds, method="highs",
+                      options=dict(primal_feasibility_tolerance=self.tol, dual_feasibility_tolerance=self.tol))
+        if res.status == 2:
+            return None
+        if res.status != 0:
+            raise LPSolveError(f"HiGHS failed at phi = {phi!r}: {res.message}")
+        x = res.x
+        y = res.ineqlin.marginals
+        d = _cone_slope(phi, x[:k], x[k:2 * k], y[:k], y[k:])
+        return ConeSolve(phi, float(res.fun), x[:-1], d)
+
+    def frictionless(self) -> np.ndarray | None:
+        self.n_solves += 1
+        return _frictionless(self.prob, self.tol)
+
+
+def _highs_core():
+    """The HiGHS Python binding: ``highspy`` if installed, else scipy's copy."""
+    try:
+        import highspy
+        return highspy, highspy.Highs
+    except ImportError:
+        from scipy.optimize._highspy import _core
+        return _core, _core._Highs
+
+
+def warm_backend_available() -> bool:
+    try:
+        _highs_core()
+        return True
+    except ImportError:
+        return False
+
+
+class WarmConeModel:
+    """``G(phi)`` on one HiGHS instance, warm-started from the last basis."""
+
+    name = "highs_warm"
+
+    def __init__(self, prob: BalanceProblem, tol: float):
+        mod, highs_cls = _highs_core()
+        k = prob.k
+        self.prob, self.k, self.tol = prob, k, tol
+        r = prob.matrix.shape[0]
+        self._r = r
+        m = _stacked_matrix(prob, 0.0)
+        n_col, n_row = m.shape[1], m.shape[0]
+        lp = mod.HighsLp()
+        lp.num_col_, lp.num_row_ = n_col, n_row
+        lp.a_matrix_.num_col_, lp.a_matrix_.num_row_ = n_col, n_row
+        lp.a_matrix_.format_ = mod.MatrixFormat.kColwise
+        lp.a_matrix_.start_, lp.a_matrix_.index_, lp.a_matrix_.value_ = m.indptr, m.indices, m.data
+        cost = np.zeros(n_col)
+        cost[-1] = 1.0
+        inf = math.inf
+        lp.col_cost_ = cost
+        lp.col_lower_ = np.concatenate([np.zeros(k), np.full(k + 1, -inf)])
+        lp.col_upper_ = np.full(n_col, inf)
+        lp.row_lower_ = np.concatenate([np.zeros(r), [float(k)], np.full(2 * k, -inf)])
+        lp.row_upper_ = np.concatenate([np.zeros(r), [float(k)], np.zeros(2 * k)])
+        h = highs_cls()
+        h.setOptionValue("output_flag", False)
+        h.setOptionValue("primal_feasibility_tolerance", tol)
+        h.setOptionValue("dual_feasibility_tolerance", tol)
+        h.passModel(lp)
+        self._h, self._mod = h, mod
+        self._rows_plus = r + 1 + np.arange(k)
+        self._rows_minus = r + 1 + k + np.arange(k)
+        self.n_solves = 0
+
+    def _set_angle(self, phi: float) -> None:
+        c, s = math.cos(phi), math.sin(phi)
+        h, k = self._h, self.k
+        for i, (rp, rm) in enumerate(zip(self._rows_plus.tolist(), self._rows_minus.tolist())):
+            h.changeCoeff(rp, i, -s)
+            h.changeCoeff(rm, i, -s)
+            h.changeCoeff(rp, k + i, c)
+            h.changeCoeff(rm, k + i, -c)
+
+    def solve(self, phi: float) -> ConeSolve | None:
+        self.n_solves += 1
+        self._set_angle(phi)
+        h, status_enum = self._h, self._mod.HighsModelStatus
+        h.run()
+        status = h.getModelStatus()
+        if status == status_enum.kInfeasible:
+            return None
+        if status != status_enum.kOptimal:
+            raise LPSolveError(f"HiGHS failed at phi = {phi!r}: {h.modelStatusToString(status)}")
+        sol = h.getSolution()
+        x = np.asarray(sol.col_value)
+        y = np.asarray(sol.row_dual)
+        k, r = self.k, self._r
+        d = _cone_slope(phi, x[:k], x[k:2 * k], y[r + 1:r + 1 + k], y[r + 1 + k:])
+        return ConeSolve(phi, float(h.getInfo().objective_function_value), x[:-1].copy(), d)
+
+    def frictionless(self) -> np.ndarray | None:
+        self.n_solves += 1
+        return _frictionless(self.prob, self.tol)
+
+
+def cone_model(prob: BalanceProblem, tol: float, backend: str):
+    """The model for ``backend`` ("highs_warm", "linprog" or "auto")."""
+    if backend == "linprog" or (backend == "auto" and not warm_backend_available()):
+        return LinprogConeModel(prob, tol)
+    return WarmConeModel(prob, tol)

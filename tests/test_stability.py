@@ -1,0 +1,202 @@
+"""Tests of the StabilityEstimator plugins lp, socp and monte_carlo.
+
+Tolerances: lp is exact to rtol 1e-9 plus the HiGHS feasibility tolerance
+(1e-10 on forces of mean 1), so closed forms are checked to 1e-8; balance
+residuals of certificates are checked to 1e-8 (LP tolerance times the
+number of contacts per disk, relative to max f_n ~ a few).
+"""
+import math
+
+import numpy as np
+import pytest
+
+import plugins.stability.lp as lp_module
+import plugins.stability.monte_carlo as mc_module
+import plugins.stability.socp as socp_module
+from framework.balance import check_certificate
+from framework.packing import Packing
+from framework.plugins import Registry
+from packing_factory import (isolated_triangle, jammed_onset_packing, network, order_m_network,
+                             two_disk_cell, without_contacts)
+
+LP = lp_module.LPEstimator
+MC = mc_module.MonteCarloEstimator
+SOCP = socp_module.SOCPEstimator
+
+
+@pytest.fixture(scope="module")
+def onset30():
+    return jammed_onset_packing(30, 0)
+
+
+@pytest.fixture(scope="module")
+def networks30(onset30):
+    net = network(onset30, 3)
+    return {m: order_m_network(net, m, seed=m, min_contacts=2) for m in (1, 2, 4)}
+
+
+def checked(result, network, tol=1e-8):
+    """Recompute the certificate from the forces and compare with the claim."""
+    if math.isinf(result.mu_min):
+        return result.mu_min
+    cert = check_certificate(network, result.f_n, result.f_t)
+    assert cert.residual <= tol
+    assert cert.min_fn >= 0.0
+    assert cert.max_ratio == pytest.approx(result.mu_min, rel=1e-12, abs=1e-15)
+    return cert.max_ratio
+
+
+def test_registry_finds_the_three_estimators():
+    reg = Registry(modules=[lp_module, socp_module, mc_module], load_entry_points=False)
+    assert reg.names("stability") == ["lp", "monte_carlo", "socp"]
+
+
+@pytest.mark.parametrize("method", ["newton", "bisection"])
+@pytest.mark.parametrize("backend", ["highs_warm", "linprog"])
+@pytest.mark.parametrize("deg", [5.0, 20.0, 30.0, 45.0, 50.0])
+def test_lp_two_disk_closed_form(deg, method, backend):
+    # each disk is a two-force member: mu_min = tan(a) exactly; 1e-8 = rtol + LP tolerance
+    net = network(two_disk_cell(np.radians(deg)), 2)
+    r = LP({"method": method, "backend": backend}).mu_min(net)
+    assert r.status == "optimal"
+    assert checked(r, net) == pytest.approx(np.tan(np.radians(deg)), rel=1e-8)
+    assert r.info["mu_lower"] <= r.mu_min
+
+
+def test_infeasible_cluster_has_infinite_mu_min():
+    # a cluster that does not span the cell: the virial forces every f_n to 0
+    net = network(isolated_triangle(), 2)
+    for est in (LP(), MC({"n_moves": 100})):
+        r = est.mu_min(net)
+        assert r.mu_min == math.inf and r.status == "infeasible"
+
+
+def test_jammed_m0_packing_needs_no_friction(onset30):
+    net = network(onset30, 3)
+    assert net.saddle_order == 0
+    r = LP().mu_min(net)
+    assert r.status == "optimal" and checked(r, net) == 0.0  # exact: frictionless certificate
+
+
+def test_removing_a_backbone_contact_needs_friction(onset30):
+    net = network(onset30, 3)
+    c = int(np.flatnonzero(net.backbone)[3])
+    reduced = without_contacts(net, [c], min_contacts=2)
+    r = LP().mu_min(reduced)
+    assert r.mu_min > 1e-6  # > 0 beyond the LP tolerance, or inf
+    checked(r, reduced)
+
+
+def test_lp_methods_and_backends_agree(networks30):
+    # newton vs bisection vs cold linprog: all exact to rtol 1e-9 + LP tolerance -> 1e-7 rel
+    for net in networks30.values():
+        ref = LP({"method": "bisection", "backend": "linprog"}).mu_min(net).mu_min
+        for params in ({}, {"backend": "linprog"}, {"method": "bisection"}):
+            r = LP(params).mu_min(net)
+            assert checked(r, net) == pytest.approx(ref, rel=1e-7, abs=1e-10)
+
+
+def _transform(packing, perm=None, shift=None, rotate=False):
+    pos, d, box = packing.positions.copy(), packing.diameters.copy(), packing.box.copy()
+    if rotate:  # 90 degrees in the square cell: (x, y) -> (-y, x)
+        pos = np.stack([-pos[:, 1], pos[:, 0]], axis=1)
+    if shift is not None:
+        pos = pos + shift
+    if perm is not None:
+        pos, d = pos[perm], d[perm]
+    return Packing(np.mod(pos, box), d, box)
+
+
+def test_invariance_under_relabelling_translation_rotation(onset30):
+    # mu_min of a network must not depend on labels or rigid motions; from each copy the
+    # same physical contact is removed (found by geometry: the shortest backbone contact
+    # of the disk that started leftmost), so the same physical network results
+    rng = np.random.default_rng(5)
+    variants = [onset30, _transform(onset30, perm=rng.permutation(30)),
+                _transform(onset30, shift=np.array([1.234, -2.5])), _transform(onset30, rotate=True)]
+    values = []
+    key = onset30.positions[np.argmin(onset30.positions[:, 0])]  # a marked disk, by geometry
+    for p in variants:
+        net = network(p, 3)
+        # locate the marked disk after the transformation and drop its first backbone contact
+        cand = p.positions
+        if p is variants[3]:
+            key_t = np.mod(np.array([-key[1], key[0]]), p.box)
+        elif p is variants[2]:
+            key_t = np.mod(key + np.array([1.234, -2.5]), p.box)
+        else:
+            key_t = key
+        i = int(np.argmin(np.linalg.norm(cand - key_t, axis=1)))
+        cs = [c for c in np.flatnonzero(net.backbone) if i in net.pairs[c]]
+        c = cs[int(np.argmin([net.distances[cc] for cc in cs]))]
+        values.append(LP().mu_min(without_contacts(net, [c], 2)).mu_min)
+    # 1e-7 relative: rtol 1e-9 plus LP tolerance under reordered rows
+    assert np.allclose(values, values[0], rtol=1e-7, atol=1e-10)
+    assert values[0] > 0
+
+
+def test_monte_carlo_never_below_lp(networks30):
+    # monte_carlo's answer is the ratio of forces it found: above the optimum up to
+    # round-off of a balanced set (1e-12 relative)
+    for net in networks30.values():
+        exact = LP().mu_min(net).mu_min
+        r = MC({"n_moves": 3000, "seed": 1}).mu_min(net)
+        assert checked(r, net, tol=1e-10) >= exact * (1 - 1e-9) - 1e-12
+
+
+def test_monte_carlo_is_deterministic_and_honours_its_parameters(networks30):
+    net = networks30[2]
+    a = MC({"n_moves": 2000, "seed": 3}).mu_min(net)
+    b = MC({"n_moves": 2000, "seed": 3}).mu_min(net)
+    c = MC({"n_moves": 2000, "seed": 4}).mu_min(net)
+    longer = MC({"n_moves": 20000, "seed": 3, "restarts": 2}).mu_min(net)
+    assert a.mu_min == b.mu_min and np.array_equal(a.f_t, b.f_t)
+    assert c.mu_min != a.mu_min
+    assert longer.info["moves"] == 40000 and longer.info["accepted"] != a.info["accepted"]
+    # more moves from the same seed continue the same descent: never worse here
+    assert longer.mu_min <= a.mu_min
+
+
+def test_monte_carlo_closed_form_without_freedom():
+    # the two-disk cell has a one-dimensional self-stress space: no null-space moves, exact
+    net = network(two_disk_cell(np.radians(30)), 2)
+    r = MC().mu_min(net)
+    assert r.info["null_dim"] == 0
+    assert checked(r, net, tol=1e-12) == pytest.approx(np.tan(np.radians(30)), rel=1e-12)
+
+
+def test_bad_parameters_are_rejected():
+    with pytest.raises(Exception):
+        LP({"method": "simplex"})
+    with pytest.raises(Exception):
+        MC({"n_moves": 0})
+    with pytest.raises(Exception):
+        LP({"tolerance": 1e-3})  # unknown key
+
+
+# ---------------------------------------------------------------- socp
+@pytest.mark.parametrize("deg", [20.0, 45.0])
+def test_socp_two_disk_closed_form(deg):
+    pytest.importorskip("cvxpy")
+    net = network(two_disk_cell(np.radians(deg)), 2)
+    r = SOCP().mu_min(net)
+    # bisection rtol 1e-8, clarabel tolerance 1e-9: 1e-6
+    assert checked(r, net) == pytest.approx(np.tan(np.radians(deg)), rel=1e-6)
+
+
+def test_socp_infeasible():
+    pytest.importorskip("cvxpy")
+    r = SOCP().mu_min(network(isolated_triangle(), 2))
+    assert r.mu_min == math.inf and r.status == "infeasible"
+
+
+@pytest.mark.parametrize("m", [1, pytest.param(2, marks=pytest.mark.xfail(
+    strict=True, reason="clarabel certificate off by 1.4e-3 relative on this network: lightly "
+                        "loaded contacts carry interior-point ratios (see report)")), 4])
+def test_lp_and_socp_agree(networks30, m):
+    pytest.importorskip("cvxpy")
+    net = networks30[m]
+    a = LP().mu_min(net)
+    b = SOCP().mu_min(net)
+    checked(b, net, tol=1e-8)
+    assert b.mu_min == pytest.approx(a.mu_min, abs=1e-6)
