@@ -1,0 +1,130 @@
+"""Experiment kinds end to end: stability, probability_fit, z_prediction, pipeline."""
+import json
+
+import numpy as np
+import pytest
+
+from framework.cli import main
+from framework.experiments import load, run_experiment
+from framework.store import (BenchmarkRow, Experiment, FitRow, MuMinRow, PackingRow, Store, WorkUnit,
+                             encode_array)
+from plugins.probability.power_series import PowerSeries
+
+from conftest import SMALL
+
+
+def synthetic_ensemble(store, name, n, mus, per_mu, model, seed):
+    """A stored 'ensemble' whose saddle orders are drawn from ``model``:
+    the probability kinds read only (mu, m, z, N') and the status."""
+    rng = np.random.default_rng(seed)
+    blob = encode_array(np.zeros(1))
+    with store.transaction() as s:
+        e = Experiment(name=name, kind="jamming_ensemble", config={"contact_law": {"name": "cundall_strack"}},
+                       config_hash=name, code_version="test", status="done")
+        s.add(e)
+        s.flush()
+        u = WorkUnit(experiment_id=e.id, key="all", seed=seed, status="done", seconds=0.0, host="test")
+        s.add(u)
+        s.flush()
+        p = model.probabilities(np.array(mus), n)
+        for mu, row in zip(mus, p):
+            for m in rng.choice(len(row), size=per_mu, p=row):
+                nc = 2 * n - 1 - int(m)
+                s.add(PackingRow(experiment_id=e.id, unit_id=u.id, trial=0, status="jammed", n=n, n_prime=n,
+                                 mu=float(mu), phi=0.8, energy=1e-16, pressure=1e-8, n_contacts=nc,
+                                 saddle_order=int(m), z=2 * nc / n, q2=0.0, positions=blob, diameters=blob,
+                                 box=blob, contacts=blob, spectrum=blob))
+    return name
+
+
+MUS = [1e-3, 3e-3, 1e-2, 3e-2, 0.1, 0.3, 1.0]
+
+
+def test_fit_then_predict_z_at_another_n(db_url, write_yaml, tmp_path):
+    store = Store(db_url)
+    truth = PowerSeries({"c_m": "exponential", "delta": 0.02})
+    synthetic_ensemble(store, "ens12", 12, MUS, 400, truth, 1)
+    synthetic_ensemble(store, "ens24", 24, MUS, 400, truth, 2)
+    path = write_yaml(f"""
+        name: chain
+        kind: pipeline
+        stages:
+          - name: fit12
+            kind: probability_fit
+            ensemble: {{experiment: ens12, n: 12}}
+            model: {{name: power_series, params: {{c_m: exponential}}}}
+            figures: [fig4a, fig4b]
+            figure_dir: {tmp_path}/figs
+          - name: fit12_unity
+            kind: probability_fit
+            ensemble: {{experiment: ens12, n: 12}}
+            model: {{name: power_series, params: {{c_m: unity}}}}
+          - name: predict
+            kind: z_prediction
+            fits: [fit12, fit12_unity]
+            ensembles: [{{experiment: ens12, n: 12}}, {{experiment: ens24, n: 24}}]
+            figures: [fig4b, fig4c]
+            figure_dir: {tmp_path}/figs
+        """)
+    assert main(["--db", db_url, "run", str(path), "--no-progress"]) == 0
+    with store.sessions() as s:
+        fit = s.query(FitRow).join(Experiment, Experiment.id == FitRow.experiment_id).filter(Experiment.name == "fit12").one()
+    # the fit recovers the delta the counts were drawn with, within 3 sigma
+    assert abs(fit.fitted["delta"] - 0.02) < 3 * fit.errors["delta"]
+    summary = store.find_experiment("predict").summary
+    # predicted <z> at N = 24 from the N = 12 fit: the same model made both, so the
+    # residual is statistical: 400 packings per mu give sigma(<z>) ~ 0.02
+    assert summary["fit12/n=24"]["max_abs_residual"] < 0.08
+    # the wrong model (c_m = 1) predicts worse at the other N
+    assert summary["fit12_unity/n=24"]["mean_abs_residual"] > summary["fit12/n=24"]["mean_abs_residual"]
+    for f in ("fit12_fig4a", "fit12_fig4b", "predict_fig4b", "predict_fig4c"):
+        assert (tmp_path / "figs" / f"{f}.png").stat().st_size > 1000
+
+
+def test_pipeline_with_a_bad_stage_writes_nothing(db_url, write_yaml, capsys):
+    path = write_yaml("""
+        name: chain
+        kind: pipeline
+        stages:
+          - {name: a, kind: jamming_ensemble, n: 6, trials: 2}
+          - {name: b, kind: probability_fit, ensemble: {experiment: a, n: 6}, model: power_serie}
+        """)
+    assert main(["--db", db_url, "run", str(path), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "stages.1" in err and "power_serie" in err and "power_series" in err
+    assert Store(db_url).experiments() == []
+
+
+def test_stability_kind_on_frictionless_packings(db_url, write_yaml):
+    store = Store(db_url)
+    run_experiment(load(write_yaml(SMALL)), store, progress=False)
+    cfg = load(write_yaml("""
+        name: stab
+        kind: stability
+        packings: {experiment: small, limit: 8}
+        estimators: [lp, {name: monte_carlo, params: {n_moves: 2000}}]
+        packings_per_unit: 4
+        """, "stab.yaml"))
+    exp = run_experiment(cfg, store, progress=False)
+    with store.sessions() as s:
+        rows = s.query(MuMinRow).filter(MuMinRow.experiment_id == exp.id).all()
+        bench = s.query(BenchmarkRow).filter(BenchmarkRow.experiment_id == exp.id).all()
+    assert len(rows) == 16
+    lp = {r.packing_id: r.value for r in rows if r.estimator == "lp"}
+    mc = {r.packing_id: r.value for r in rows if r.estimator == "monte_carlo"}
+    # frictionless m = 0 packings: their normal forces alone balance them
+    assert max(lp.values()) < 1e-6
+    assert all(mc[p] >= lp[p] - 1e-9 for p in lp)   # a certificate is never below the optimum
+    assert {b.subject for b in bench} == {"mu_min/lp", "mu_min/monte_carlo"}
+    assert [b.error for b in bench if b.subject == "mu_min/lp"] == [0.0]
+
+
+def test_stability_refuses_a_missing_source(db_url, write_yaml, capsys):
+    path = write_yaml("""
+        name: stab
+        kind: stability
+        packings: {experiment: nowhere}
+        estimators: [lp]
+        """)
+    assert main(["--db", db_url, "run", str(path), "--no-progress"]) == 2
+    assert "nowhere" in capsys.readouterr().err
