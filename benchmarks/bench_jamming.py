@@ -112,7 +112,31 @@ def bench_kernels():
         print(f"{n:>6} {rates[0]:>12.3g} {rates[1]:>12.3g} {rates[2]:>12.3g} {max(rates[:2]) / rates[2]:>11.0f}")
 
 
+def bench_compile():
+    """First-call cost a user waits for: one N = 6 trial in a fresh process
+    with an empty numba cache (compile), then again with the cache filled."""
+    import subprocess
+    import tempfile
+
+    code = ("import time; t = time.perf_counter(); import numpy as np; "
+            "from framework.interfaces import EnumerationTask; "
+            "from framework.packing import bidisperse_diameters; "
+            "from plugins.contact_laws.frictionless import Frictionless; "
+            "from plugins.minimizers.fire import Fire; from plugins.enumerators.jamming import Jamming; "
+            "t1 = time.perf_counter(); "
+            "next(Jamming().generate(EnumerationTask(6, bidisperse_diameters(6), Frictionless(), Fire(), 0))); "
+            "print(t1 - t, time.perf_counter() - t1)")
+    print("\nfirst call: import seconds, first N = 6 trial seconds (fresh process)")
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        for label in ("empty numba cache (compile)", "filled cache"):
+            out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+            imp, first = map(float, out.stdout.split())
+            print(f"  {label:<28} import {imp:6.2f} s   first trial {first:6.2f} s")
+
+
 if __name__ == "__main__":
     quick = "--quick" in sys.argv
+    bench_compile()
     bench_kernels()
     bench_packings([(6, 20), (30, 3)] if quick else [(6, 50), (30, 5), (128, 3), (1024, 1)])

@@ -128,3 +128,36 @@ def test_stability_refuses_a_missing_source(db_url, write_yaml, capsys):
         """)
     assert main(["--db", db_url, "run", str(path), "--no-progress"]) == 2
     assert "nowhere" in capsys.readouterr().err
+
+
+def test_tradeoff_pairs_the_same_initial_states(db_url, write_yaml):
+    store = Store(db_url)
+    cfg = load(write_yaml("""
+        name: to
+        kind: jamming_tradeoff
+        seed: 5
+        base: {n: 6, trials: 6, trials_per_unit: 3}
+        settings:
+          - {label: ref, minimizer: {name: fire, params: {ftol: 1.0e-7}}}
+          - {label: same protocol, minimizer: {name: fire, params: {ftol: 1.0e-6}}}
+          - {label: wide window, enumerator: {name: jamming, params: {v_low: 1.0e-8, v_high: 2.0e-8}}}
+        """))
+    exp = run_experiment(cfg, store, progress=False)
+    s = exp.summary
+    assert s["ref"]["phi_error_mean"] == 0.0 and s["ref"]["same_packing_fraction"] == 1.0
+    # a wide window stops ~sqrt(2e-8) ~ 1e-4 above onset: phi_J moves by more than
+    # the default window's 1e-6 grouping tolerance, but not by a packing's spacing
+    assert 1e-6 < s["wide window"]["phi_error_mean"] < 0.05
+    assert all(v["packings"] == 6 for v in s.values())
+
+
+def test_tradeoff_bad_setting_is_named(write_yaml, db_url, capsys):
+    path = write_yaml("""
+        name: to
+        kind: jamming_tradeoff
+        base: {n: 6, trials: 2}
+        settings: [{label: a}, {minimizer: {name: fire, params: {ftol: 2}}}]
+        """)
+    assert main(["--db", db_url, "run", str(path), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "settings.1" in err and "ftol" in err

@@ -9,5 +9,6 @@ def families_experiment_kinds():
     from framework.kinds.pipeline import Pipeline
     from framework.kinds.probability import ProbabilityFit, ZPrediction
     from framework.kinds.stability import Stability
+    from framework.kinds.tradeoff import JammingTradeoff
 
-    return [JammingEnsemble(), Stability(), ProbabilityFit(), ZPrediction(), Pipeline()]
+    return [JammingEnsemble(), Stability(), ProbabilityFit(), ZPrediction(), Pipeline(), JammingTradeoff()]
