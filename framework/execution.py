@@ -21,6 +21,16 @@ class SerialExecutor:
             yield fn(kind, cfg_json, u)
 
 
+def _first_here(fn, kind, cfg_json, units):
+    """Run the first unit in this process before fanning out: numba compiles
+    (and writes its on-disk cache) once here instead of in every worker at the
+    same moment, which wastes cores and can race on the cache index."""
+    units = list(units)
+    if units:
+        yield fn(kind, cfg_json, units[0])
+    yield units[1:]
+
+
 class ProcessExecutor:
     """A local pool of worker processes (``--workers N``)."""
 
@@ -30,13 +40,14 @@ class ProcessExecutor:
         self.workers = workers or os.cpu_count() or 1
 
     def map(self, fn, kind, cfg_json, units):
-        units = list(units)
-        if not units:
+        *first, rest = _first_here(fn, kind, cfg_json, units)
+        yield from first
+        if not rest:
             return
         # numba threads would oversubscribe the cores the pool already uses
         os.environ.setdefault("NUMBA_NUM_THREADS", "1")
         with ProcessPoolExecutor(max_workers=self.workers) as pool:
-            futures = [pool.submit(fn, kind, cfg_json, u) for u in units]
+            futures = [pool.submit(fn, kind, cfg_json, u) for u in rest]
             try:
                 for f in futures:
                     yield f.result()
@@ -59,7 +70,10 @@ class DaskExecutor:
             from dask.distributed import Client, LocalCluster
         except ImportError:
             raise RuntimeError("the dask executor needs dask[distributed]: pip install 'frictional-families[dask]'") from None
-        units = list(units)
+        *first, units = _first_here(fn, kind, cfg_json, units)
+        yield from first
+        if not units:
+            return
         if self.scheduler:
             client = Client(self.scheduler)
             cluster = None

@@ -58,9 +58,14 @@ def tradeoff(store, experiment, cfg, path):
     with store.sessions() as s:
         rows = list(s.scalars(select(BenchmarkRow).where(BenchmarkRow.experiment_id == experiment.id)))
     fig, ax = figure()
+    nonzero = [r.error for r in rows if r.error]
+    floor = min(nonzero) / 10 if nonzero else 1e-12
     for k, r in enumerate(rows):
-        err = r.error if r.error else 1e-16
-        ax.scatter([r.seconds], [err], color=f"C{k % 10}", label=r.setting.get("label", r.subject)[:60])
+        exact = not r.error
+        # an error of exactly zero (the reference, or a setting that reproduced it
+        # bit for bit) is drawn as a down-triangle on the floor of the axis
+        ax.scatter([r.seconds], [floor if exact else r.error], marker="v" if exact else "o", color=f"C{k % 10}",
+                   label=(r.setting.get("label", r.subject)[:60] + (" (error 0)" if exact else "")))
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel("seconds per evaluation")

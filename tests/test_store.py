@@ -100,3 +100,16 @@ def test_compare_same_config_different_seed(write_yaml, db_url):
     assert z[5] >= 0
     # isostatic in both: the difference in <z> is within a few errors (N' varies only by rattlers)
     assert abs(z[4]) <= 5 * z[5] + 1e-12
+
+
+def test_dask_executor_gives_the_serial_packings(write_yaml, tmp_path):
+    pytest.importorskip("dask.distributed")
+    from framework.execution import DaskExecutor
+
+    cfg = load(write_yaml(SMALL))
+    serial, dask = Store(f"sqlite:///{tmp_path}/s.db"), Store(f"sqlite:///{tmp_path}/d.db")
+    run_experiment(cfg, serial, SerialExecutor(), progress=False)
+    run_experiment(cfg, dask, DaskExecutor(workers=2), progress=False)
+    rs = serial.packings(serial.find_experiment("small").id)
+    rd = dask.packings(dask.find_experiment("small").id)
+    assert [r.positions for r in rs] == [r.positions for r in rd]
