@@ -163,14 +163,17 @@ def read_yaml(path: str | Path) -> dict:
     return data
 
 
-def parse_config(data: dict, source: str, kinds: dict, registry: Registry | None = None) -> ExperimentConfig:
-    """Validate ``data`` against the model of its ``kind`` (``kinds``: name -> ExperimentKind)."""
+def parse_config(data: dict, source: str, kinds: dict, registry: Registry | None = None,
+                 base_dir: str | Path | None = None) -> ExperimentConfig:
+    """Validate ``data`` against the model of its ``kind`` (``kinds``: name -> ExperimentKind);
+    ``base_dir`` resolves relative paths inside the config (pipeline stages)."""
     kind = data.get("kind")
     if kind not in kinds:
         raise ConfigError(source, [f"kind: unknown experiment kind {kind!r}; available: {', '.join(sorted(kinds))}"])
     model = kinds[kind].Config
     try:
-        cfg = model.model_validate(data, context={"registry": registry or default_registry()})
+        cfg = model.model_validate(data, context={"registry": registry or default_registry(),
+                                                  "base_dir": str(base_dir) if base_dir else None})
     except ValidationError as exc:
         raise ConfigError(source, _describe_errors(exc, model)) from None
     unknown = [f for f in cfg.figures if f not in kinds[kind].plots]
@@ -181,4 +184,4 @@ def parse_config(data: dict, source: str, kinds: dict, registry: Registry | None
 
 
 def load_config(path: str | Path, kinds: dict, registry: Registry | None = None) -> ExperimentConfig:
-    return parse_config(read_yaml(path), str(path), kinds, registry)
+    return parse_config(read_yaml(path), str(path), kinds, registry, base_dir=Path(path).parent)

@@ -161,3 +161,17 @@ def test_tradeoff_bad_setting_is_named(write_yaml, db_url, capsys):
     assert main(["--db", db_url, "run", str(path), "--no-progress"]) == 2
     err = capsys.readouterr().err
     assert "settings.1" in err and "ftol" in err
+
+
+def test_pipeline_stage_from_another_file(db_url, write_yaml, capsys):
+    write_yaml(SMALL, "ensemble.yaml")
+    path = write_yaml("""
+        name: chain
+        kind: pipeline
+        stages: [ensemble.yaml]
+        """)
+    assert main(["--db", db_url, "run", str(path), "--no-progress"]) == 0
+    assert Store(db_url).find_experiment("small").status == "done"
+    bad = write_yaml("name: chain2\nkind: pipeline\nstages: [missing.yaml]\n", "bad.yaml")
+    assert main(["--db", db_url, "run", str(bad), "--no-progress"]) == 2
+    assert "missing.yaml" in capsys.readouterr().err
