@@ -1,0 +1,32 @@
+# The whole Fig. 4 chain of the paper: the Cundall-Strack ensembles at
+# N = 30, 64 and 128 (each resumes if already stored), the power-series
+# model with c_m = 1 and delta = 1 (Fig. 4a), maximum-likelihood fits of both
+# c_m models at N = 30 (Fig. 4b), and <z(mu)> predicted for N = 64 and 128
+# from the N = 30 fits with no new parameter (Fig. 4c).
+name: paper_fig4
+kind: pipeline
+stages:
+  - cs_n30.yaml
+  - cs_n64.yaml
+  - cs_n128.yaml
+  - name: fig4a_unity_delta1
+    kind: probability_fit
+    ensemble: {experiment: cs_n30, n: 30}
+    model: {name: power_series, params: {c_m: unity, delta: 1.0, fit_params: []}}
+    figures: [fig4a]
+  - name: fit_n30_unity
+    kind: probability_fit
+    ensemble: {experiment: cs_n30, n: 30}
+    model: {name: power_series, params: {c_m: unity}}
+  - name: fit_n30_exponential
+    kind: probability_fit
+    ensemble: {experiment: cs_n30, n: 30}
+    model: {name: power_series, params: {c_m: exponential}}
+  - name: fig4_z_prediction
+    kind: z_prediction
+    fits: [fit_n30_exponential, fit_n30_unity]
+    ensembles:
+      - {experiment: cs_n30, n: 30}
+      - {experiment: cs_n64, n: 64}
+      - {experiment: cs_n128, n: 128}
+    figures: [fig4b, fig4c]
