@@ -80,7 +80,7 @@ def _frictionless(prob: BalanceProblem, tol: float) -> np.ndarray | None:
     b_eq = np.zeros(a_eq.shape[0])
     b_eq[-1] = float(k)
     res = linprog(np.zeros(k), A_eq=a_eq, b_eq=b_eq, bounds=[(0.0, None)] * k, method="highs",
-                  options=dict(primal_feasibility_tolerance=tol, dual_feasibility_tolerance=tol))
+                  options=dict(primal_feasibility_tolerance=tol, dual_feasibility_tolerance=tol, disp=False))
     if res.status == 2:
         return None
     if res.status != 0:
@@ -112,7 +112,8 @@ class LinprogConeModel:
         a_ub = _stacked_matrix(self.prob, phi)[r + 1:]
         res = linprog(self.c, A_ub=a_ub, b_ub=np.zeros(2 * k), A_eq=self.a_eq, b_eq=self.b_eq,
                       bounds=self.bounds, method="highs",
-                      options=dict(primal_feasibility_tolerance=self.tol, dual_feasibility_tolerance=self.tol))
+                      options=dict(primal_feasibility_tolerance=self.tol, dual_feasibility_tolerance=self.tol,
+                                   disp=False))
         if res.status == 2:
             return None
         if res.status != 0:
@@ -130,8 +131,11 @@ class LinprogConeModel:
 def _highs_core():
     """The HiGHS Python binding: ``highspy`` if installed, else scipy's copy."""
     try:
-        import highspy
-        return highspy, highspy.Highs
+        # the raw binding: ``highspy.Highs()`` prints the "Running HiGHS" banner to
+        # stdout in its constructor, before output_flag can be set; ``_core._Highs``
+        # does not (output_flag is switched off on every instance all the same)
+        from highspy import _core
+        return _core, _core._Highs
     except ImportError:
         from scipy.optimize._highspy import _core
         return _core, _core._Highs
@@ -173,6 +177,7 @@ class WarmConeModel:
         lp.row_upper_ = np.concatenate([np.zeros(r), [float(k)], np.zeros(2 * k)])
         h = highs_cls()
         h.setOptionValue("output_flag", False)
+        h.setOptionValue("log_to_console", False)
         h.setOptionValue("primal_feasibility_tolerance", tol)
         h.setOptionValue("dual_feasibility_tolerance", tol)
         h.passModel(lp)

@@ -13,16 +13,24 @@ keeps every coefficient in [0, 1] and puts ``mu = inf`` at phi = pi/2.
 
 Methods
 -------
-``newton`` (default): a safeguarded root finder on a bracket
-``lo < phi* <= hi``.  Below phi*, G is positive and its slope comes from
-the LP duals (envelope theorem), so Newton steps approach phi* from below;
-each trial is placed a quarter-tolerance above the Newton estimate so that
-it lands on the feasible side, whose LP solution is a certificate whose own
-largest angle becomes ``hi`` (a Dinkelbach step for free).  After such a
-landing one LP at ``mu_up (1 - rtol) - atol`` must come out infeasible,
-which proves the bracket.  Steps that would leave the bracket or that
-reduce G by less than half fall back to bisection, so the method never
-does worse than bisection.  Typically 4-6 warm-started LPs.
+``newton`` (default): a bracketed root finder driven by a model of G from
+its infeasible side.  Below phi*, G is positive and smooth between basis
+changes, with slope ``-D`` from the LP duals (envelope theorem); above phi*
+it is often identically 0 (networks whose optimum must leave contacts
+unloaded), so only the infeasible side carries information.  The root is
+estimated by the Hermite cubic through the last two infeasible points
+(Newton from the last one when only one exists or when the cubic's step is
+not within a factor 2 of Newton's), with an uncertainty equal to the
+distance between the two estimates.  Trials aim below the estimate by its
+uncertainty (an infeasible landing is a new, closer model point); once the
+uncertainty is under a quarter of the tolerance, one trial just above the
+root (its LP solution is the certificate; its own largest angle is a
+Dinkelbach jump of ``hi``) and one just below ``hi`` (the proof: it must
+come out infeasible).  A feasible landing where none was expected steps
+down from ``hi`` by ``0.05 (hi - lo)``, four times farther each time.  An
+infeasible landing that reduced G by less than half is followed by one
+bisection.  Typically 8-13 warm-started LPs (the former Newton-from-below
+with bisection fallback needed 24-55).
 
 ``bisection``: the baseline, bisection of phi on the sign of G (with ``hi``
 moved to each feasible certificate's own largest angle).
@@ -36,6 +44,11 @@ Tolerance.  The reported mu_min is the largest |f_t|/f_n of the returned
 forces (a certificate; its balance residual is reported).  The proven lower
 end ``info["mu_lower"]`` satisfies ``mu_min - mu_lower <= rtol mu_min + atol``;
 "proven" means HiGHS found ``G > lp_tolerance`` there (forces of order 1).
+The certificate's ratio can exceed the last feasible trial angle by
+~lp_tolerance / f_n on lightly loaded contacts, so the measured gap
+``mu_min - mu_lower`` is up to ~2e-8 relative (rtol 1e-8, lp_tolerance
+1e-10); the slope of G near the root (0.05-1 here) sets how small a gap
+HiGHS's tolerance can prove.
 """
 from __future__ import annotations
 
@@ -86,7 +99,7 @@ class LPEstimator(StabilityEstimator):
         backend: Literal["auto", "highs_warm", "linprog"] = Field(
             "auto", description="warm-started HiGHS instance, or cold scipy.optimize.linprog per LP; "
                                 "auto = highs_warm when a HiGHS binding is importable")
-        rtol: float = Field(1e-9, ge=1e-13, le=0.1, description="relative tolerance on mu_min")
+        rtol: float = Field(1e-8, ge=1e-13, le=0.1, description="relative tolerance on mu_min")
         atol: float = Field(1e-12, ge=0.0, le=1e-3, description="absolute tolerance on mu_min")
         lp_tolerance: float = Field(1e-10, ge=1e-12, le=1e-6,
                                     description="HiGHS primal/dual feasibility tolerance (forces of mean 1)")
@@ -125,25 +138,42 @@ class LPEstimator(StabilityEstimator):
         p = self.params
         return math.atan(math.tan(phi) * (1.0 + 0.25 * p.rtol) + 0.25 * p.atol)
 
-    def _newton_trial(self, lo: float, r_lo: float, prev: tuple[float, float] | None, hi: float) -> float | None:
-        """Newton estimate of phi* from the infeasible side, nudged above.
+    def _root_model(self, lower: list[tuple[float, float, float]]) -> tuple[float, float] | None:
+        """Root estimate of G from the infeasible points ``(phi, G, D)``.
 
-        With ``r = G / (-G')``, the model ``G ~ c (phi* - phi)^p`` gives
-        ``phi* = phi + p r``; p is 1 where G crosses zero with a slope and 2
-        where it touches zero (networks with contacts that must stay
-        unloaded), and is estimated from the last two infeasible points
-        (``p = -dphi / dr``, clipped to [1, 3]).  ``None`` when unusable.
+        One point: Newton, ``phi + G / D``.  Two or more: the root in
+        ``(phi_last, pi/2)`` of the Hermite cubic through the last two points
+        (values and slopes ``-D``), third order where G is smooth.  The
+        second number is the model's own uncertainty: the distance between
+        the cubic's root and the Newton estimate from the last point (the
+        Newton distance itself when there is only one point).
         """
-        if not (r_lo > 0.0 and math.isfinite(r_lo)):
+        x1, g1, d1 = lower[-1]
+        if not (d1 > 0.0 and math.isfinite(g1)):
             return None
-        order = 1.0
-        if prev is not None and prev[1] > r_lo:
-            order = min(max((lo - prev[0]) / (prev[1] - r_lo), 1.0), 3.0)
-        est = lo + order * r_lo
-        if not lo < est < HALF_PI:
-            return None
-        trial = self._above(est)
-        return trial if lo < trial < hi else None
+        newton = x1 + g1 / d1
+        if len(lower) < 2:
+            return newton, g1 / d1
+        x0, g0, d0 = lower[-2]
+        h = x0 - x1
+        if not h < 0.0 or not d0 > 0.0:
+            return newton, g1 / d1
+        # p(t) = g1 - d1 t + a t^2 + b t^3, t = phi - x1, matching G and -D at t = h
+        r1 = g0 - g1 + d1 * h
+        r2 = -d0 + d1
+        a = (3.0 * r1 - h * r2) / h ** 2
+        b = (h * r2 - 2.0 * r1) / h ** 3
+        roots = np.roots([b, a, -d1, g1]) if abs(b) > 0.0 else np.roots([a, -d1, g1])
+        real = [float(z.real) for z in roots if abs(z.imag) <= 1e-12 * max(1.0, abs(z.real)) and z.real > 0.0]
+        if not real:
+            return newton, g1 / d1
+        est = x1 + min(real)
+        step = g1 / d1
+        if not 0.5 * step <= est - x1 <= 2.0 * step:
+            # the cubic spans a kink of G (a change of optimal basis): trust Newton,
+            # with its own step as the uncertainty
+            return newton, step
+        return est, abs(est - newton)
 
     def _solve(self, model):
         """Returns ``(status, forces or None, proven lower angle, info)``."""
@@ -156,48 +186,71 @@ class LPEstimator(StabilityEstimator):
             f0 = model.frictionless()
             f = f0 if f0 is not None else clean_forces(first.forces, k, p.zero_force)
             return "optimal", f, 0.0, {"phase": "frictionless"}
-        lo, r_lo, prev = 0.0, first.value / first.descent if first.descent > 0 else math.inf, None
-        g_lo = first.value
+        lower = [(0.0, first.value, first.descent)]
+        lo = 0.0
         hi, best_f, best_ang = HALF_PI, None, HALF_PI
-        verify_next = force_bisect = False
-        n_newton = n_bisect = n_ambiguous = 0
+        n_model = n_bisect = n_ambiguous = 0
+        bisect_next = False
+        last = None          # kind of the last trial: "below", "above", "proof", "down"
+        n_down = 0           # consecutive feasible landings where the model expected none
         while not self._gap_ok(lo, hi) and HALF_PI - lo > 1e-12:
             if model.n_solves >= p.max_lp_solves:
                 return ("approximate" if best_f is not None else "infeasible"), best_f, lo, \
                     {"phase": p.method, "reason": "max_lp_solves reached"}
-            trial, from_newton = None, False
-            if p.method == "newton" and verify_next:
-                trial = self._below(hi)
-                trial = trial if lo < trial < hi else None
-            elif p.method == "newton" and not force_bisect:
-                trial = self._newton_trial(lo, r_lo, prev, hi)
-                from_newton = trial is not None
+            trial, kind = None, None
+            est = self._root_model(lower) if p.method == "newton" and not bisect_next else None
+            if est is not None:
+                root, err = est
+                tol_phi = hi - self._below(hi) if hi < HALF_PI else 0.0
+                if best_f is not None and (last == "above"):
+                    trial, kind = self._below(hi), "proof"
+                elif best_f is not None and (n_down > 0 or root >= hi - tol_phi):
+                    # the model put the root at or above a certificate: step down from
+                    # hi, farther each time (an infeasible landing is a model point)
+                    trial, kind = hi - max(tol_phi, 0.05 * (hi - lo)) * 4.0 ** n_down, "down"
+                elif best_f is not None and err <= 0.25 * tol_phi:
+                    # the model is good to the tolerance: aim just above the root (a
+                    # certificate); the next trial is just below it (the proof)
+                    trial, kind = min(self._above(root), self._below(hi)), "above"
+                else:
+                    # aim below the root by its uncertainty: an infeasible landing is a
+                    # new model point, a feasible one a certificate
+                    trial = root - max(err, tol_phi) if len(lower) > 1 else root
+                    kind = "below"
+                if not lo < trial < hi:
+                    trial = None
+            if trial is None and hi >= HALF_PI and est is not None:
+                # no certificate yet: bisection against pi/2 would land far above
+                trial = min(lo + 2.0 * (est[0] - lo), 0.5 * (lo + hi))
+                trial = trial if trial > lo else None
             if trial is None:
                 trial = 0.5 * (lo + hi)
                 n_bisect += 1
             else:
-                n_newton += 1
-            verify_next = force_bisect = False
+                n_model += 1
+            bisect_next = False
             sol = model.solve(trial)
             if sol is None:
                 raise RuntimeError("HiGHS reported no balancing forces after a feasible solve")
-            fc = clean_forces(sol.forces, k, p.zero_force)
-            ang = max_angle(fc, k)
             if sol.value <= tol:
-                # stable at the trial angle (to the LP tolerance); the forces
-                # may do better (their own largest angle), or, on contacts
+                fc = clean_forces(sol.forces, k, p.zero_force)
+                ang = max_angle(fc, k)
+                # stable at the trial angle (to the LP tolerance); the forces may do
+                # better (their own largest angle: a Dinkelbach jump) or, on contacts
                 # loaded at the LP-tolerance level, exceed it by ~lp_tolerance
                 n_ambiguous += ang > trial
                 if ang < best_ang:
                     best_f, best_ang = fc, ang
                 hi = min(trial, ang, hi)
-                verify_next = from_newton
+                n_down = n_down + 1 if kind in ("proof", "down", "below") else 0
+                last = kind
                 continue
-            force_bisect = from_newton and sol.value > 0.5 * g_lo
-            r = sol.value / sol.descent if sol.descent > 0 else math.inf
-            prev = (lo, r_lo) if lo > 0.0 else None
-            lo, r_lo, g_lo = trial, r, sol.value
-        info = {"phase": p.method, "newton_steps": n_newton, "bisection_steps": n_bisect,
+            last, n_down = kind, 0
+            # an infeasible landing that barely reduced G: the model is off, bisect once
+            bisect_next = sol.value > 0.5 * lower[-1][1]
+            lower.append((trial, sol.value, sol.descent))
+            lo = trial
+        info = {"phase": p.method, "model_steps": n_model, "bisection_steps": n_bisect,
                 "certificate_above_trial": n_ambiguous}
         if best_f is None or best_ang >= HALF_PI:
             return "infeasible", None, lo, {**info, "reason": "balance needs a contact without normal force"}

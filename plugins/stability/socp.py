@@ -50,6 +50,14 @@ class SOCPEstimator(StabilityEstimator):
         solver_tolerance: float = Field(1e-9, ge=1e-12, le=1e-4, description="clarabel gap/feasibility tolerance")
         zero_force: float = Field(1e-9, ge=0.0, le=1e-6,
                                   description="contacts below this fraction of max f_n count as unloaded")
+        slack_tolerance: float = Field(1e-6, ge=0.0, le=1e-3,
+                                       description="a solve with min slack below this (forces of mean 1) "
+                                                   "counts as stable at its mu")
+        polish_drop: float = Field(1e-6, ge=0.0, le=1e-2,
+                                   description="polish: contacts below this fraction of the largest force "
+                                               "are removed and the problem solved again")
+        polish_tolerance: float = Field(1e-10, ge=1e-12, le=1e-4, description="clarabel tolerance of the polish")
+        polish_rounds: int = Field(8, ge=0, le=50, description="most polish rounds (0: no polish)")
 
     def mu_min(self, network: ContactNetwork) -> MuMinResult:
         cp = _import_cvxpy()
@@ -67,7 +75,10 @@ class SOCPEstimator(StabilityEstimator):
                 cp.abs(ft) <= mu * fn + slack]
         problem = cp.Problem(cp.Minimize(slack), cons)
         opts = dict(solver=cp.CLARABEL, tol_gap_abs=p.solver_tolerance, tol_gap_rel=p.solver_tolerance,
-                    tol_feas=p.solver_tolerance)
+                    tol_feas=p.solver_tolerance,
+                    # cvxpy's warm start of clarabel (on by default) stalls the interior
+                    # point near the boundary: 'optimal_inaccurate' with slack ~1e-4
+                    warm_start=False)
         n_solves = n_failed = 0
 
         def feasible(value):
@@ -82,7 +93,10 @@ class SOCPEstimator(StabilityEstimator):
                 # certificate either way)
                 n_failed += 1
                 return None, math.inf
-            if problem.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) and slack.value <= 0.0:
+            # slack <= 0 to the solver's tolerance: where the optimum must leave contacts
+            # unloaded, min slack is exactly 0 at every mu above mu_min, and an interior
+            # point returns it as +-tolerance (a strict test bisects to the wrong place)
+            if problem.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) and slack.value <= p.slack_tolerance:
                 f = np.concatenate([fn.value, ft.value])
                 return f, self._ratio(f, k)
             return None, math.inf
@@ -98,22 +112,79 @@ class SOCPEstimator(StabilityEstimator):
         if f0 is not None:
             f_best, up = f0, r0
         else:
-            hi, best = up, up
+            hi, best, f_last = up, up, f_best
             while hi - lo > p.rtol * hi + p.atol:
                 mid = 0.5 * (lo + hi)
                 f, r = feasible(mid)
                 if f is None:
                     lo = mid
                     continue
+                f_last = f
                 if r < best:
                     f_best, best = f, r
                 hi = min(r, mid)
+        n_polish = 0
+        if f0 is None:
+            # polish the last (lowest-mu) solve, keep whichever certificate is better
+            f_pol, n_polish = self._polish(cp, prob, f_last, hi, lo)
+            if self._ratio(f_pol, k) < self._ratio(f_best, k):
+                f_best = f_pol
         fnf, ftf = prob.split(self._clean(f_best, k))
         total = float(np.sum(fnf))
         fnf, ftf = fnf / total, ftf / total
         cert = check_certificate(network, fnf, ftf)
         return MuMinResult(cert.max_ratio, fnf, ftf, "optimal", time.perf_counter() - t0, cert.residual,
-                           {"solves": n_solves, "solver_failures": n_failed, "mu_lower": lo})
+                           {"solves": n_solves, "solver_failures": n_failed, "mu_lower": lo,
+                            "polish_solves": n_polish})
+
+    def _polish(self, cp, prob, f, mu_hi, mu_lo):
+        """Certificate polish, a Dinkelbach iteration on a reduced problem.
+
+        Interior-point solutions carry forces ~solver tolerance on contacts
+        that the optimum leaves unloaded; their |f_t|/f_n is noise (a cone
+        violation of ~tolerance on a contact with f_n ~ 1e-6 is a ratio
+        error of order one), and those contacts make ``min slack`` exactly 0
+        above mu_min, which an interior point resolves badly.  So contacts
+        whose force is below ``polish_drop`` of the largest are set to
+        exactly zero, and the problem without them is solved at the current
+        certificate's own ratio (tolerance ``polish_tolerance``): a negative
+        slack gives forces with a smaller ratio, which become the next
+        certificate (newly small contacts are dropped too).  Stops when the
+        ratio no longer falls; a round only ever replaces the certificate by
+        a better one, so the result is still a certificate.
+        """
+        p, k = self.params, prob.k
+        best, best_r = f, self._ratio(f, k)
+        n = 0
+        removed = np.zeros(k, dtype=bool)
+        mu_j = max(mu_hi, 0.0)
+        for _ in range(p.polish_rounds):
+            mag = np.hypot(best[:k], best[k:])
+            removed |= mag <= p.polish_drop * float(np.max(mag))
+            keep = np.flatnonzero(~removed)
+            fn, ft = cp.Variable(keep.size), cp.Variable(keep.size)
+            slack = cp.Variable()
+            sub = prob.matrix[:, np.concatenate([keep, k + keep])]
+            cons = [sub @ cp.hstack([fn, ft]) == 0, cp.sum(fn) == k, fn >= 0,
+                    cp.abs(ft) <= mu_j * fn + slack]
+            problem = cp.Problem(cp.Minimize(slack), cons)
+            n += 1
+            try:
+                problem.solve(solver=cp.CLARABEL, tol_gap_abs=p.polish_tolerance,
+                              tol_gap_rel=p.polish_tolerance, tol_feas=p.polish_tolerance,
+                              warm_start=False)
+            except cp.error.SolverError:
+                break
+            if problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or fn.value is None:
+                break
+            cand = np.zeros(2 * k)
+            cand[keep], cand[k + keep] = fn.value, ft.value
+            r = self._ratio(cand, k)
+            if not r < best_r * (1.0 - 1e-12):
+                break
+            best, best_r = cand, r
+            mu_j = r
+        return best, n
 
     def _clean(self, f, k):
         fn, ft = f[:k].copy(), f[k:].copy()
