@@ -346,6 +346,11 @@ def _encode_dict(d: dict | None) -> bytes | None:
     return zlib.compress(buf.getvalue(), 6)
 
 
+def decode_dict(b: bytes | None) -> dict | None:
+    """A dict of arrays stored by ``packing_row`` (history, contact_forces)."""
+    return _decode_dict(b)
+
+
 def _decode_dict(b: bytes | None) -> dict | None:
     if b is None:
         return None

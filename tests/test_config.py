@@ -40,6 +40,12 @@ CASES = [
     ("malformed YAML", GOOD + "enumerator: {name: jamming\n", ["malformed YAML", "line"]),
     ("unknown figure", GOOD + "figures: [nope]\n", ["figures", "nope", "q2_phi"]),
     ("missing field", GOOD.replace("trials: 4\n", ""), ["trials", "missing"]),
+    ("mu in the law's params", GOOD + "contact_law: {name: cundall_strack, params: {mu: 0.1}}\n",
+     ["contact_law.params.mu", "top-level `mu`"]),
+    ("duplicate mu", GOOD + "mu: [0.1, 0.1]\ncontact_law: cundall_strack\n", ["mu", "twice"]),
+    ("negative mu with friction", GOOD + "mu: -1\ncontact_law: cundall_strack\n", ["mu", ">= 0"]),
+    ("k_t <= 0", GOOD + "mu: 0.1\ncontact_law: {name: cundall_strack, params: {kt_ratio: 0}}\n",
+     ["kt_ratio", "greater than 0"]),
 ]
 
 
@@ -84,3 +90,29 @@ def test_changed_config_under_same_name_is_refused(write_yaml, db_url, capsys):
     assert main(["--db", db_url, "run", str(path), "--no-progress"]) == 2
     assert "--replace" in capsys.readouterr().err
     assert main(["--db", db_url, "run", str(path), "--no-progress", "--replace"]) == 0
+
+
+def test_minimizer_that_cannot_serve_the_law_is_a_config_error():
+    import types
+
+    from framework.config import ConfigError, parse_config
+    from framework.experiments import experiment_kinds
+    from framework.plugins import Registry, hookimpl
+    from plugins.minimizers.fire import Fire
+
+    class TranslationsOnly(Fire):
+        name = "translations_only"
+
+        def supports(self, law):
+            return not law.needs_rotation
+
+    mod = types.ModuleType("tr_only")
+    mod.families_plugins = hookimpl(lambda: [TranslationsOnly])
+    reg = Registry(modules=[mod])
+    data = {"name": "x", "kind": "jamming_ensemble", "n": 6, "trials": 1, "mu": [0.0, 0.1],
+            "contact_law": "cundall_strack", "minimizer": "translations_only"}
+    with pytest.raises(ConfigError) as exc:
+        parse_config(data, "x.yaml", experiment_kinds(reg), reg)
+    assert "cannot serve" in str(exc.value) and "mu = 0.1" in str(exc.value)
+    # at mu = 0 alone the frictionless law serves the scene: accepted
+    parse_config(dict(data, mu=[0.0]), "x.yaml", experiment_kinds(reg), reg)

@@ -12,14 +12,15 @@ import math
 from typing import Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator, model_validator
 
 from framework import plotting
 from framework.config import ExperimentConfig, PluginRef
 from framework.experiments import ExperimentKind, Unit
 from framework.interfaces import EnumerationTask
 from framework.packing import bidisperse_diameters, group_distinct, observe
-from framework.store import Observable, PackingRow, decode_array, packing_row, parameters_key
+from framework.plugins import default_registry
+from framework.store import Observable, PackingRow, decode_array, decode_dict, packing_row, parameters_key
 
 
 class Grouping(BaseModel):
@@ -56,6 +57,15 @@ class JammingEnsembleConfig(ExperimentConfig):
     def _listify(cls, v):
         return v if isinstance(v, (list, tuple)) else [v]
 
+    @model_validator(mode="before")
+    @classmethod
+    def _mu_only_in_the_grid(cls, data):
+        law = data.get("contact_law") if isinstance(data, dict) else None
+        if isinstance(law, dict) and "mu" in (law.get("params") or {}):
+            raise ValueError("contact_law.params.mu: set friction with the top-level `mu` list "
+                             "(one value or a grid), not in the contact law's params")
+        return data
+
     @field_validator("n")
     @classmethod
     def _even(cls, ns):
@@ -70,16 +80,31 @@ class JammingEnsembleConfig(ExperimentConfig):
         for m in mus:
             if not m >= 0:
                 raise ValueError(f"mu must be >= 0 (0 to inf accepted, got {m})")
+        if len(set(mus)) != len(mus):
+            raise ValueError(f"mu lists a value twice: {mus}")
         return mus
 
-    @model_validator(mode="after")
-    def _mu_needs_friction(self):
-        from framework.plugins import default_registry
+    @field_validator("n")
+    @classmethod
+    def _distinct_n(cls, ns):
+        if len(set(ns)) != len(ns):
+            raise ValueError(f"n lists a value twice: {ns}")
+        return ns
 
-        law = default_registry().get("contact_law", self.contact_law.name)
-        if "mu" not in law.Params.model_fields and any(m != 0 for m in self.mu):
+    @model_validator(mode="after")
+    def _law_and_minimizer_fit(self, info: ValidationInfo):
+        registry = (info.context or {}).get("registry") or default_registry()
+        law_cls = registry.get("contact_law", self.contact_law.name)
+        if "mu" not in law_cls.Params.model_fields and any(m != 0 for m in self.mu):
             raise ValueError(f"mu: contact law {self.contact_law.name!r} has no friction; "
                              f"use mu: [0] or a frictional law")
+        minimizer = self.minimizer.create("minimizer", registry)
+        for mu in self.mu:
+            law = _law_for(self, mu, registry).uses()
+            if not minimizer.supports(law):
+                raise ValueError(f"minimizer: {self.minimizer.name!r} cannot serve contact law "
+                                 f"{law.name!r} at mu = {mu} (it needs rotations or history); "
+                                 f"available: {', '.join(registry.names('minimizer'))}")
         return self
 
 
@@ -118,8 +143,13 @@ class JammingEnsemble(ExperimentKind):
         results = []
         served = law.uses()
         for packing in enumerator.generate(task):
-            if cfg.store_contact_forces and packing.contact_forces is None:
+            cf = packing.contact_forces
+            if cfg.store_contact_forces and cf is None:
                 packing = packing.with_(contact_forces=served.contact_forces(packing))
+            elif not cfg.store_contact_forces and cf is not None:
+                # per-contact forces are stored only when asked for; keep the summary
+                packing.meta["sliding_fraction"] = float(np.mean(cf["sliding"])) if len(cf["sliding"]) else 0.0
+                packing = packing.with_(contact_forces=None)
             net, obs = observe(packing, served.min_contacts)
             results.append((packing, net, obs))
         return results
@@ -172,6 +202,7 @@ class JammingEnsemble(ExperimentKind):
         out["rattler_fraction"] = add("rattler_fraction", [1 - r.n_prime / r.n for r in ok])
         out["isostatic_fraction"] = add("isostatic_fraction", [r.n_contacts == 2 * r.n_prime - 1 for r in ok])
         out["in_window_fraction"] = add("in_window_fraction", [_in_window(r) for r in ok])
+        out["sliding_fraction"] = add("sliding_fraction", [x for x in (_sliding(r) for r in ok) if x is not None])
         ms = np.array([r.saddle_order for r in ok], dtype=int)
         out["P_m"] = {}
         for m in sorted(set(ms.tolist())):
@@ -181,6 +212,14 @@ class JammingEnsemble(ExperimentKind):
                              value=p, error=err, count=int(np.sum(ms == m))))
             out["P_m"][str(m)] = p
         return out
+
+
+def _sliding(row) -> float | None:
+    """Fraction of a packing's contacts that slide (|f_t| = mu f_n within the law's tolerance)."""
+    if row.contact_forces is not None:
+        sliding = decode_dict(row.contact_forces)["sliding"]
+        return float(np.mean(sliding)) if sliding.size else 0.0
+    return (row.meta or {}).get("sliding_fraction")
 
 
 def _in_window(row) -> bool:

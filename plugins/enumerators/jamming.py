@@ -13,6 +13,18 @@ Protocol, per trial:
 Compression is affine: positions and box scale together.  The whole loop
 is one numba function that calls the minimizer's numba kernel, so Python
 runs once per trial.
+
+Frictional laws (``needs_rotation``; :func:`jam_frictional`, docs/friction.md):
+the same decisions on V/N, where V includes the tangential spring energy.
+Angles and the law's history state are carried from one relaxation to the
+next, so contacts that stay closed through a compression or decompression
+step keep their tangential springs (an affine step moves every contact
+purely along its normal, so it adds no tangential displacement); contacts
+that open in the step lose theirs at the next force evaluation.  A state
+with V/N below v_low, or one that the minimizer stopped as below the floor,
+is compressed; above v_high decompressed; a *converged* state inside the
+window is jammed.  Frictional packings carry ``angles``, ``history``
+(pairs, shifts, u_t) and ``contact_forces``.
 """
 from __future__ import annotations
 
@@ -26,11 +38,12 @@ from framework.interfaces import EnumerationTask, Enumerator, Params
 from framework.packing import Packing, box_for_fraction, wrap
 from framework.plugins import hookimpl
 
-JAMMED, STEP_TOO_SMALL, TOO_MANY_CYCLES, NOT_CONVERGED = range(4)
-STATUS = ("jammed", "dphi_below_min", "max_cycles", "minimizer_not_converged")
+JAMMED, STEP_TOO_SMALL, TOO_MANY_CYCLES, NOT_CONVERGED, OVERFLOW = range(5)
+STATUS = ("jammed", "dphi_below_min", "max_cycles", "minimizer_not_converged", "capacity_exceeded")
+REGROW = 8  # frictional laws: consecutive same-direction steps before dphi doubles
 
 
-@njit(cache=True)
+@njit(cache=False)  # takes a kernel argument: see docs/friction.md, 'Compilation'
 def jam(relax, force_kernel, pos, diam, box, lp, mp, v_low, v_high, dphi0, dphi_min, max_cycles):
     """Compress/decompress ``pos`` and ``box`` (in place) to jamming onset.
 
@@ -57,6 +70,70 @@ def jam(relax, force_kernel, pos, diam, box, lp, mp, v_low, v_high, dphi0, dphi_
         if want != direction:
             dphi *= 0.5
             direction = want
+        if dphi < dphi_min:
+            return STEP_TOO_SMALL, e, cycle + 1, total
+        new_phi = phi + direction * dphi
+        scale = np.sqrt(phi / new_phi)
+        box[0] *= scale
+        box[1] *= scale
+        for i in range(n):
+            pos[i, 0] *= scale
+            pos[i, 1] *= scale
+        phi = new_phi
+    return TOO_MANY_CYCLES, e, max_cycles, total
+
+
+@njit(cache=False)  # takes a kernel argument: see docs/friction.md, 'Compilation'
+def jam_frictional(relax, force_kernel, pos, theta, diam, box, lp, state, mp, v_low, v_high, dphi0,
+                   dphi_min, max_cycles):
+    """:func:`jam` for laws with rotations and history: ``theta`` and the
+    law's ``state`` are carried through every relaxation.
+
+    One addition to the protocol: after ``REGROW`` consecutive steps in the
+    same direction the step doubles again (never above ``dphi0``).  A
+    frictional state just below jamming creeps: each small compression
+    lifts V/N just above v_low and sliding dissipates it again, so with the
+    step left at its last halved value (1e-7 and below) the search would
+    advance by 1e-7 per relaxation for 1e5 relaxations.
+
+    Second addition: a relaxation that reaches the minimizer's step limit
+    with V/N still above v_high is decompressed like a converged one.  The
+    relaxation dissipates energy, so its final V/N would only be lower; such
+    states are slow collapses along an almost-flat direction (measured at
+    N = 128, mu = 10: V/N falling by 7% per 1e5 FIRE steps, no contact
+    sliding) and the next steps of the search settle the question.  Only
+    the accepted state must be converged, and it always is: an unconverged
+    state at or below v_high still ends the trial as not converged."""
+    n = pos.shape[0]
+    area_disks = 0.0
+    for i in range(n):
+        area_disks += 0.25 * np.pi * diam[i] * diam[i]
+    phi = area_disks / (box[0] * box[1])
+    dphi = dphi0
+    direction = 1.0
+    total = 0
+    e = 0.0
+    same = 0
+    for cycle in range(max_cycles):
+        e, fmax, steps, code = relax(force_kernel, pos, theta, diam, box, lp, state, mp, v_low)
+        total += steps
+        v = e / n
+        if code == 2 and v <= v_high:
+            return NOT_CONVERGED, e, cycle + 1, total
+        if code == 3:
+            return OVERFLOW, e, cycle + 1, total
+        if code == 0 and v_low < v < v_high:
+            return JAMMED, e, cycle + 1, total
+        want = 1.0 if v <= v_low else -1.0
+        if want != direction:
+            dphi *= 0.5
+            direction = want
+            same = 0
+        else:
+            same += 1
+            if same >= REGROW:
+                dphi = min(2.0 * dphi, dphi0)
+                same = 0
         if dphi < dphi_min:
             return STEP_TOO_SMALL, e, cycle + 1, total
         new_phi = phi + direction * dphi
@@ -103,12 +180,23 @@ class Jamming(Enumerator):
         relax, mp = task.minimizer.kernel(law)
         pos, box = initial_state(task.n, task.diameters, p.phi_start, rng)
         fk, lp = law.force_kernel(task.n, box_for_fraction(task.diameters, 0.95), task.diameters)
-        status, e, cycles, steps = jam(relax, fk, pos, task.diameters, box, lp, mp, p.v_low,
-                                       p.v_high, p.dphi, p.dphi_min, p.max_cycles)
-        packing = Packing(wrap(pos, box), task.diameters, box, energy=float(e),
-                          mu=float(getattr(law.params, "mu", 0.0)),
-                          meta={"status": STATUS[status], "cycles": int(cycles),
-                                "minimizer_steps": int(steps), "window": [p.v_low, p.v_high]})
+        meta = {"window": [p.v_low, p.v_high]}
+        if not law.needs_rotation:
+            status, e, cycles, steps = jam(relax, fk, pos, task.diameters, box, lp, mp, p.v_low,
+                                           p.v_high, p.dphi, p.dphi_min, p.max_cycles)
+            packing = Packing(wrap(pos, box), task.diameters, box, energy=float(e),
+                              mu=float(getattr(law.params, "mu", 0.0)), meta=meta)
+        else:
+            theta = np.zeros(task.n)
+            state = law.new_state(task.n)
+            status, e, cycles, steps = jam_frictional(relax, fk, pos, theta, task.diameters, box, lp,
+                                                      state, mp, p.v_low, p.v_high, p.dphi,
+                                                      p.dphi_min, p.max_cycles)
+            packing = Packing(wrap(pos, box), task.diameters, box, energy=float(e),
+                              mu=float(law.params.mu), angles=theta,
+                              history=law.history_of(state, pos, box), meta=meta)
+            packing = packing.with_(contact_forces=law.contact_forces(packing))
+        meta.update(status=STATUS[status], cycles=int(cycles), minimizer_steps=int(steps))
         return packing.with_(pressure=law.pressure(packing))
 
     def generate(self, task: EnumerationTask) -> Iterator[Packing]:

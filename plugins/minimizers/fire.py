@@ -1,6 +1,7 @@
-"""FIRE energy minimisation (Bitzek et al. 2006, with the FIRE 2.0 corrections
-of Guenole et al. 2020: semi-implicit Euler, half-step back-off on uphill
-motion, a minimum time step).
+"""FIRE energy minimisation (Bitzek et al. 2006: mixing v -> (1 - a) v + a |v| F^
+after each step, dt and a adapted by the sign of the power F.v), with the
+FIRE 2.0 corrections of Guenole et al. 2020 (semi-implicit Euler, half-step
+back-off on uphill motion, a minimum time step).
 
 Units: mass 1, eps = 1, lengths in small-disk diameters; the stiffest
 spring (1/s^2 with s = 1) has period 2 pi, so dt0 = 0.05 is well inside the
@@ -15,6 +16,17 @@ ftol = 1e-5 of its contact forces, and a strongly compressed one is not
 over-relaxed.  ``ftol_abs`` (default 1e-14) sits above the float64
 round-off of a force sum in a cell of side ~50 (about 1e-14), so
 convergence is reachable for N up to ~1000.
+
+Rotations (laws with ``needs_rotation``, :func:`fire_relax_rot`): the FIRE
+vector is the mass-weighted generalised velocity (v, sqrt(I) omega) with
+generalised force (F, T / sqrt(I)), I = d^2 / 8, so the power is
+F.v + T omega and the mixing acts on translations and rotations together.
+The tangential history advances with the displacements of every update,
+including the half-step back-off.  Frictional convergence: the largest of
+the force components and |T_i| / (d_i / 2) is below the tolerance above
+*and* the rms generalised speed sqrt(2K/N) is below the same tolerance
+(mass 1 and k_n = 1 make speed and force commensurate), so a state that
+is still creeping (slowly sliding contacts) is not taken as static.
 """
 from __future__ import annotations
 
@@ -40,12 +52,16 @@ def _max_abs(a):
     return m
 
 
-@njit(cache=True)
+@njit(cache=False)  # takes a kernel argument: see docs/friction.md, 'Compilation'
 def fire_relax(force_kernel, pos, diam, box, lp, mp, floor):
     """Relax ``pos`` in place; returns (energy, max_force, steps, status).
 
     status 0: converged; 1: V/N below ``floor`` (state is unjammed here);
     2: step limit reached (not converged).
+
+    Two passes over the particles per step: one for the statistics (power
+    F.v, |v|, |F|, max |F_i|), one fusing the FIRE mixing with the
+    semi-implicit Euler update.
     """
     n = pos.shape[0]
     dt0 = mp[DT0]
@@ -67,51 +83,156 @@ def fire_relax(force_kernel, pos, diam, box, lp, mp, floor):
     alpha = alpha0
     n_pos = 0
     for step in range(max_steps + 1):
-        fmax = _max_abs(F)
+        power = 0.0
+        vv = 0.0
+        ff = 0.0
+        fmax = 0.0
+        for i in range(n):
+            fx = F[i, 0]
+            fy = F[i, 1]
+            power += fx * v[i, 0] + fy * v[i, 1]
+            vv += v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1]
+            ff += fx * fx + fy * fy
+            fmax = max(fmax, abs(fx), abs(fy))
         if e / n < floor:
             return e, fmax, step, 1
-        tol = ftol * np.sqrt(2.0 * e / n)
-        if tol < ftol_abs:
-            tol = ftol_abs
+        tol = max(ftol * np.sqrt(2.0 * e / n), ftol_abs)
         if fmax < tol:
             return e, fmax, step, 0
         if step == max_steps:
             break
-        power = 0.0
-        for i in range(n):
-            power += F[i, 0] * v[i, 0] + F[i, 1] * v[i, 1]
         if power > 0.0:
             n_pos += 1
             if n_pos > n_min:
                 dt = min(dt * f_inc, dt_max)
                 alpha *= f_alpha
+            keep = 1.0 - alpha
+            mix = alpha * np.sqrt(vv / ff) if ff > 0.0 else 0.0
         else:
+            # uphill: step back half a step (FIRE 2.0), stop, restart slowly
             n_pos = 0
             dt = max(dt * f_dec, dt_min)
             alpha = alpha0
             for i in range(n):
                 pos[i, 0] -= 0.5 * dt * v[i, 0]
                 pos[i, 1] -= 0.5 * dt * v[i, 1]
-                v[i, 0] = 0.0
-                v[i, 1] = 0.0
-        # semi-implicit Euler with FIRE mixing
+            keep = 0.0
+            mix = 0.0
+        for i in range(n):
+            vx = keep * v[i, 0] + mix * F[i, 0] + dt * F[i, 0]
+            vy = keep * v[i, 1] + mix * F[i, 1] + dt * F[i, 1]
+            v[i, 0] = vx
+            v[i, 1] = vy
+            pos[i, 0] += dt * vx
+            pos[i, 1] += dt * vy
+        e = force_kernel(pos, diam, box, lp, F)
+    return e, _max_abs(F), max_steps, 2
+
+
+@njit(cache=True)
+def _max_force_torque(F, T, diam):
+    """Largest force component and |torque| / radius."""
+    m = _max_abs(F)
+    for i in range(T.shape[0]):
+        v = abs(T[i]) / (0.5 * diam[i])
+        if v > m:
+            m = v
+    return m
+
+
+@njit(cache=False)  # takes a kernel argument: see docs/friction.md, 'Compilation'
+def fire_relax_rot(force_kernel, pos, theta, diam, box, lp, state, mp, floor):
+    """FIRE with rotational degrees of freedom and a history-carrying law.
+
+    Relaxes ``pos`` and ``theta`` in place; returns (energy, max_force,
+    steps, status) with status 0 converged, 1 below floor, 2 step limit,
+    3 the law's state overflowed.
+    """
+    n = pos.shape[0]
+    dt0 = mp[DT0]
+    dt_max = mp[DT_MAX]
+    dt_min = mp[DT_MIN]
+    n_min = int(mp[N_MIN])
+    f_inc = mp[F_INC]
+    f_dec = mp[F_DEC]
+    alpha0 = mp[ALPHA0]
+    f_alpha = mp[F_ALPHA]
+    ftol = mp[FTOL]
+    ftol_abs = mp[FTOL_ABS]
+    max_steps = int(mp[MAX_STEPS])
+
+    inertia = np.empty(n)
+    for i in range(n):
+        inertia[i] = diam[i] * diam[i] / 8.0
+    F = np.zeros_like(pos)
+    T = np.zeros(n)
+    v = np.zeros_like(pos)
+    w = np.zeros(n)
+    dpos = np.zeros_like(pos)
+    dth = np.zeros(n)
+    info = state[-1]
+    e = force_kernel(pos, v, w, dpos, dth, diam, box, lp, state, F, T)
+    dt = dt0
+    alpha = alpha0
+    n_pos = 0
+    for step in range(max_steps + 1):
+        fmax = _max_force_torque(F, T, diam)
+        if info[1] != 0:
+            return e, fmax, step, 3
+        if e / n < floor:
+            return e, fmax, step, 1
+        tol = max(ftol * np.sqrt(2.0 * e / n), ftol_abs)
+        if fmax < tol:
+            kin2 = 0.0
+            for i in range(n):
+                kin2 += v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] + inertia[i] * w[i] * w[i]
+            if kin2 < n * tol * tol:
+                return e, fmax, step, 0
+        if step == max_steps:
+            break
+        power = 0.0
+        for i in range(n):
+            power += F[i, 0] * v[i, 0] + F[i, 1] * v[i, 1] + T[i] * w[i]
+        if power > 0.0:
+            n_pos += 1
+            if n_pos > n_min:
+                dt = min(dt * f_inc, dt_max)
+                alpha *= f_alpha
+        else:
+            # uphill: step back half a step (FIRE 2.0), stop, restart slowly
+            n_pos = 0
+            dt = max(dt * f_dec, dt_min)
+            alpha = alpha0
+            for i in range(n):
+                for k in range(2):
+                    pos[i, k] -= 0.5 * dt * v[i, k]
+                    dpos[i, k] -= 0.5 * dt * v[i, k]
+                    v[i, k] = 0.0
+                theta[i] -= 0.5 * dt * w[i]
+                dth[i] -= 0.5 * dt * w[i]
+                w[i] = 0.0
+        # semi-implicit Euler, then FIRE mixing over (v, sqrt(I) omega)
         vv = 0.0
         ff = 0.0
         for i in range(n):
             v[i, 0] += dt * F[i, 0]
             v[i, 1] += dt * F[i, 1]
-            vv += v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1]
-            ff += F[i, 0] * F[i, 0] + F[i, 1] * F[i, 1]
-        if ff > 0.0:
-            mix = alpha * np.sqrt(vv / ff)
-            for i in range(n):
-                v[i, 0] = (1.0 - alpha) * v[i, 0] + mix * F[i, 0]
-                v[i, 1] = (1.0 - alpha) * v[i, 1] + mix * F[i, 1]
+            w[i] += dt * T[i] / inertia[i]
+            vv += v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] + inertia[i] * w[i] * w[i]
+            ff += F[i, 0] * F[i, 0] + F[i, 1] * F[i, 1] + T[i] * T[i] / inertia[i]
+        mix = alpha * np.sqrt(vv / ff) if ff > 0.0 else 0.0
         for i in range(n):
-            pos[i, 0] += dt * v[i, 0]
-            pos[i, 1] += dt * v[i, 1]
-        e = force_kernel(pos, diam, box, lp, F)
-    return e, _max_abs(F), max_steps, 2
+            for k in range(2):
+                v[i, k] = (1.0 - alpha) * v[i, k] + mix * F[i, k]
+                pos[i, k] += dt * v[i, k]
+                dpos[i, k] += dt * v[i, k]
+            w[i] = (1.0 - alpha) * w[i] + mix * T[i] / inertia[i]
+            theta[i] += dt * w[i]
+            dth[i] += dt * w[i]
+        e = force_kernel(pos, v, w, dpos, dth, diam, box, lp, state, F, T)
+        dpos[:, :] = 0.0
+        dth[:] = 0.0
+    return e, _max_force_torque(F, T, diam), max_steps, 3 if info[1] != 0 else 2
 
 
 class FireParams(Params):
@@ -129,22 +250,25 @@ class FireParams(Params):
 
 
 class Fire(Minimizer):
-    """FIRE for conservative (frictionless) laws; translations only."""
+    """FIRE: translations only for conservative laws; translations, rotations
+    and tangential history for laws that need them."""
 
     name = "fire"
     Params = FireParams
 
     def supports(self, law: ContactLaw) -> bool:
-        return not (law.needs_rotation or law.has_history)
+        # rotations come with a history state in the kernel contract; a law
+        # with history but no rotations has no kernel signature here
+        return law.needs_rotation or not law.has_history
 
     def kernel(self, law: ContactLaw):
         if not self.supports(law):
             raise TypeError(f"minimizer {self.name!r} cannot serve contact law {law.name!r} "
-                            "(it needs rotations or tangential history)")
+                            "(history without rotations)")
         p = self.params
         mp = np.array([p.dt0, p.dt_max, p.dt_min, p.n_min, p.f_inc, p.f_dec, p.alpha0,
                        p.f_alpha, p.ftol, p.ftol_abs, p.max_steps], dtype=np.float64)
-        return fire_relax, mp
+        return (fire_relax_rot if law.needs_rotation else fire_relax), mp
 
 
 @hookimpl
