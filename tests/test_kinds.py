@@ -175,3 +175,24 @@ def test_pipeline_stage_from_another_file(db_url, write_yaml, capsys):
     bad = write_yaml("name: chain2\nkind: pipeline\nstages: [missing.yaml]\n", "bad.yaml")
     assert main(["--db", db_url, "run", str(bad), "--no-progress"]) == 2
     assert "missing.yaml" in capsys.readouterr().err
+
+
+def test_frictional_ensemble_runs_from_yaml_and_stores_friction(db_url, write_yaml):
+    store = Store(db_url)
+    cfg = load(write_yaml("""
+        name: cs
+        kind: jamming_ensemble
+        seed: 1
+        n: 8
+        mu: [0.01, .inf]
+        trials: 4
+        trials_per_unit: 2
+        contact_law: {name: cundall_strack, params: {kt_ratio: 1.0}}
+        """))
+    assert "mu" not in cfg.contact_law.params   # the grid owns mu
+    exp = run_experiment(cfg, store, progress=False)
+    rows = store.packings(exp.id)
+    assert sorted({r.mu for r in rows}) == [0.01, float("inf")]
+    obs = {(o.observable, o.parameters): o.value for o in store.observables(exp.id)}
+    assert obs[("sliding_fraction", json.dumps({"mu": float("inf"), "n": 8}))] == 0.0  # mu = inf never slides
+    assert all(r.angles is not None and r.history is not None for r in rows)

@@ -98,6 +98,10 @@ class JammingEnsembleConfig(ExperimentConfig):
         if "mu" not in law_cls.Params.model_fields and any(m != 0 for m in self.mu):
             raise ValueError(f"mu: contact law {self.contact_law.name!r} has no friction; "
                              f"use mu: [0] or a frictional law")
+        if "mu" in law_cls.Params.model_fields:
+            # the grid sets mu; the law's own default must not sit in the stored config
+            params = {k: v for k, v in self.contact_law.params.items() if k != "mu"}
+            object.__setattr__(self, "contact_law", PluginRef(name=self.contact_law.name, params=params))
         minimizer = self.minimizer.create("minimizer", registry)
         for mu in self.mu:
             law = _law_for(self, mu, registry).uses()
