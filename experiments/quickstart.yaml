@@ -1,16 +1,40 @@
 # Quick start: the whole pipeline in about a minute on 2 cores.
-# Frictionless jamming of N = 6 bidisperse disks: every distinct mechanically
-# stable packing (the paper counts N_s = 20), stored in SQLite, and Fig. 1a.
+#  1. frictionless jamming of N = 6 bidisperse disks: every distinct
+#     mechanically stable packing (the paper counts N_s = 20) and Fig. 1a;
+#  2. Cundall-Strack packings at N = 12 and N = 24 over five friction values;
+#  3. the power-series model of P_m(mu) (c_m exponential) fitted at N = 12, and
+#     <z(mu)> predicted for N = 24 with no new parameter (a reduced Fig. 4).
+# Everything lands in the database (families.db by default); figures in results/.
 name: quickstart
-kind: jamming_ensemble
-seed: 1
-n: 6
-mu: 0
-trials: 400
-trials_per_unit: 50
-contact_law: frictionless
-minimizer: fire
-enumerator:
-  name: jamming
-  params: {phi_start: 0.6, dphi: 0.001}
-figures: [q2_phi]
+kind: pipeline
+stages:
+  - name: quickstart_n6
+    kind: jamming_ensemble
+    seed: 1
+    n: 6
+    mu: 0
+    trials: 400
+    trials_per_unit: 50
+    contact_law: frictionless
+    minimizer: fire
+    enumerator: {name: jamming, params: {phi_start: 0.6, dphi: 0.001}}
+    figures: [q2_phi]
+  - name: quickstart_cs
+    kind: jamming_ensemble
+    seed: 2
+    n: [12, 24]
+    mu: [0.001, 0.01, 0.1, 1.0, 10.0]
+    trials: 40
+    trials_per_unit: 20
+    contact_law: cundall_strack
+    minimizer: fire
+    figures: [z_mu, P_m]
+  - name: quickstart_fit_n12
+    kind: probability_fit
+    ensemble: {experiment: quickstart_cs, n: 12}
+    model: {name: power_series, params: {c_m: exponential}}
+  - name: quickstart_z
+    kind: z_prediction
+    fits: [quickstart_fit_n12]
+    ensembles: [{experiment: quickstart_cs, n: 12}, {experiment: quickstart_cs, n: 24}]
+    figures: [fig4b, fig4c]

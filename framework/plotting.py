@@ -159,7 +159,8 @@ def measured_pm(store, fit_names, ensemble, path):
     from framework.plugins import default_registry
 
     mu_s, m_s, _, _ = ensemble_samples(store, ensemble)
-    mu_u, counts = histograms(mu_s, m_s, ensemble.n)
+    inside = (m_s >= 0) & (m_s <= ensemble.n // 2 - 1)   # what the model describes (as in the fit)
+    mu_u, counts = histograms(mu_s[inside], m_s[inside], ensemble.n)
     tot = counts.sum(axis=1, keepdims=True)
     p = counts / np.maximum(tot, 1)
     err = np.sqrt(p * (1 - p) / np.maximum(tot, 1))
@@ -190,25 +191,31 @@ def measured_pm(store, fit_names, ensemble, path):
 
 def z_of_mu(store, experiment, cfg, path):
     """Fig. 4c: measured <z(mu)> per N (symbols) with each fit's prediction (lines)."""
+    from framework.kinds.probability import fitted_model
+    from framework.plugins import default_registry
+
     meas = _observable_series(store, experiment.id, "z_measured", ("fit", "n"))
-    pred = _observable_series(store, experiment.id, "z_predicted", ("fit", "n"))
     fig, ax = figure(6, 4.5)
     ns = sorted({n for _, n in meas})
     styles = ["-", "--", ":", "-."]
+    models = [fitted_model(store, fit, default_registry())[0] for fit in cfg.fits]
     first_fit = cfg.fits[0]
+    lo, hi = np.inf, -np.inf
     for k, n in enumerate(ns):
         pts = sorted((p["mu"], v, e) for p, v, e in meas[(first_fit, n)])
         mu, z, e = (np.array(x, dtype=float) for x in zip(*pts))
         ok = _log_mu(mu)
+        if ok.any():
+            lo, hi = min(lo, mu[ok].min()), max(hi, mu[ok].max())
         ax.errorbar(mu[ok], z[ok], yerr=e[ok], fmt="sD^ov"[k % 5], mfc="none", color=f"C{k}", label=f"N = {n}")
-        for j, fit in enumerate(cfg.fits):
-            pp = sorted((p["mu"], v) for p, v, _ in pred[(fit, n)])
-            mu_p, z_p = (np.array(x, dtype=float) for x in zip(*pp))
-            okp = _log_mu(mu_p)
-            ax.plot(mu_p[okp], z_p[okp], styles[j % 4], color=f"C{k}", label=fit if k == 0 else None)
+    grid = np.logspace(np.log10(lo) - 0.3, np.log10(hi) + 0.3, 300) if np.isfinite(lo) else np.logspace(-4, 1, 300)
+    for k, n in enumerate(ns):
+        for j, (fit, model) in enumerate(zip(cfg.fits, models)):
+            ax.plot(grid, model.mean_z(grid, n), styles[j % 4], color=f"C{k}", lw=1,
+                    label=fit if k == 0 else None)
     ax.set_xscale("log")
     ax.set_xlabel(r"$\mu$")
     ax.set_ylabel(r"$\langle z \rangle$")
-    ax.set_title(f"{experiment.name} ({cfg.z_measure})")
+    ax.set_title(f"{experiment.name} (measured: {cfg.z_measure}; lines: predictions)")
     ax.legend(fontsize=7)
     return save(fig, path)

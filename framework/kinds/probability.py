@@ -69,6 +69,9 @@ class ProbabilityFitConfig(ExperimentConfig):
     kind: Literal["probability_fit"]
     ensemble: EnsembleRef
     model: PluginRef
+    outside_model: Literal["drop", "error"] = Field(
+        "drop", description="packings with m outside 0..N/2 - 1 (hyperstatic m < 0, or degenerate "
+        "m > m_max in small cells): leave them out of the fit and count them, or refuse to fit")
 
 
 class ProbabilityFit(ExperimentKind):
@@ -84,9 +87,16 @@ class ProbabilityFit(ExperimentKind):
         return [Unit("fit", cfg.seed, {"mu": mu, "m": m})]
 
     def execute(self, cfg, unit, registry):
-        mu_u, counts = histograms(unit.payload["mu"], unit.payload["m"], cfg.ensemble.n)
+        mu, m, n = unit.payload["mu"], unit.payload["m"], cfg.ensemble.n
+        inside = (m >= 0) & (m <= n // 2 - 1)
+        if cfg.outside_model == "drop":
+            mu, m = mu[inside], m[inside]
+        mu_u, counts = histograms(mu, m, n)
         model = cfg.model.create("probability", registry)
-        return model.fit(mu_u, counts, cfg.ensemble.n)
+        result = model.fit(mu_u, counts, n)
+        dropped = {int(k): int(v) for k, v in zip(*np.unique(unit.payload["m"][~inside], return_counts=True))}
+        return FitResult(result.params, result.errors, result.log_likelihood, result.chi2, result.dof,
+                         dict(result.info, dropped_outside_model=dropped, packings_used=int(len(m))))
 
     def persist(self, session, experiment, unit_row, result: FitResult):
         session.add(FitRow(experiment_id=experiment.id, model=self_model(experiment), model_params=
@@ -104,7 +114,9 @@ class ProbabilityFit(ExperimentKind):
     def finalize(self, store, experiment, cfg):
         fit = stored_fit(store, cfg.name)
         return {"fitted": fit.fitted, "errors": fit.errors, "log_likelihood": fit.log_likelihood,
-                "chi2": fit.chi2, "dof": fit.dof}
+                "chi2": fit.chi2, "dof": fit.dof,
+                "packings_used": (fit.info or {}).get("packings_used"),
+                "dropped_outside_model": (fit.info or {}).get("dropped_outside_model")}
 
     plots = {}
 
