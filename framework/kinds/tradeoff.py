@@ -22,7 +22,7 @@ from pydantic import Field, ValidationInfo, field_validator
 from framework import plotting
 from framework.config import ConfigError, ExperimentConfig, parse_config
 from framework.experiments import ExperimentKind, Unit
-from framework.store import BenchmarkRow, PackingRow, decode_array, packing_row
+from framework.store import BenchmarkRow, decode_array
 
 
 def _setting_config(base: dict, override: dict, k: int, registry):
@@ -85,9 +85,9 @@ class JammingTradeoff(ExperimentKind):
         return result
 
     def persist(self, session, experiment, unit_row, result):
-        for packing, net, obs in result:
-            session.add(packing_row(packing, net, obs, experiment_id=experiment.id, unit_id=unit_row.id,
-                                    trial=int(packing.meta.get("trial", 0))))
+        from framework.kinds.jamming_ensemble import JammingEnsemble
+
+        JammingEnsemble().persist(session, experiment, unit_row, result)
 
     def finalize(self, store, experiment, cfg):
         from framework.kinds.jamming_ensemble import Grouping

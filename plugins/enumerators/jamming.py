@@ -43,6 +43,18 @@ STATUS = ("jammed", "dphi_below_min", "max_cycles", "minimizer_not_converged", "
 REGROW = 8  # frictional laws: consecutive same-direction steps before dphi doubles
 
 
+@njit(cache=True)
+def rescale(pos, box, phi, new_phi):
+    """Affine compression (new_phi > phi) or decompression of positions and box; returns new_phi."""
+    scale = np.sqrt(phi / new_phi)
+    box[0] *= scale
+    box[1] *= scale
+    for i in range(pos.shape[0]):
+        pos[i, 0] *= scale
+        pos[i, 1] *= scale
+    return new_phi
+
+
 @njit(cache=False)  # takes a kernel argument: see docs/friction.md, 'Compilation'
 def jam(relax, force_kernel, pos, diam, box, lp, mp, v_low, v_high, dphi0, dphi_min, max_cycles):
     """Compress/decompress ``pos`` and ``box`` (in place) to jamming onset.
@@ -72,14 +84,7 @@ def jam(relax, force_kernel, pos, diam, box, lp, mp, v_low, v_high, dphi0, dphi_
             direction = want
         if dphi < dphi_min:
             return STEP_TOO_SMALL, e, cycle + 1, total
-        new_phi = phi + direction * dphi
-        scale = np.sqrt(phi / new_phi)
-        box[0] *= scale
-        box[1] *= scale
-        for i in range(n):
-            pos[i, 0] *= scale
-            pos[i, 1] *= scale
-        phi = new_phi
+        phi = rescale(pos, box, phi, phi + direction * dphi)
     return TOO_MANY_CYCLES, e, max_cycles, total
 
 
@@ -136,14 +141,7 @@ def jam_frictional(relax, force_kernel, pos, theta, diam, box, lp, state, mp, v_
                 same = 0
         if dphi < dphi_min:
             return STEP_TOO_SMALL, e, cycle + 1, total
-        new_phi = phi + direction * dphi
-        scale = np.sqrt(phi / new_phi)
-        box[0] *= scale
-        box[1] *= scale
-        for i in range(n):
-            pos[i, 0] *= scale
-            pos[i, 1] *= scale
-        phi = new_phi
+        phi = rescale(pos, box, phi, phi + direction * dphi)
     return TOO_MANY_CYCLES, e, max_cycles, total
 
 
