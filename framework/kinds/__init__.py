@@ -8,7 +8,8 @@ def families_experiment_kinds():
     from framework.kinds.jamming_ensemble import JammingEnsemble
     from framework.kinds.pipeline import Pipeline
     from framework.kinds.probability import ProbabilityFit, ZPrediction
+    from framework.kinds.spring_network import SpringNetworkKind
     from framework.kinds.stability import Stability
     from framework.kinds.tradeoff import JammingTradeoff
 
-    return [JammingEnsemble(), Stability(), ProbabilityFit(), ZPrediction(), Pipeline(), JammingTradeoff()]
+    return [JammingEnsemble(), Stability(), ProbabilityFit(), ZPrediction(), Pipeline(), JammingTradeoff(), SpringNetworkKind()]

@@ -1,0 +1,335 @@
+"""Experiment kind ``spring_network``: every m = 1 and m = 2 branch of stored
+m = 0 packings, mu_min at every branch point, and V_m(mu).
+
+Parents come from a stored ``jamming_ensemble`` experiment, by name
+(``parents: {experiment: n6_frictionless, m: 0, one_per_family: true}``):
+one packing per distinct family (the lowest packing id), or every packing.
+
+Work units: one per (parent, m).  ``execute`` traces all binom(N_c^0, m)
+branches of the parent with the ``spring_network`` enumerator, computes
+mu_min of every node with the chosen StabilityEstimator (on the kept
+contacts, built directly: they sit exactly at r = s), and integrates each
+branch's V(mu) on the experiment's mu grid (:mod:`framework.volumes`, for
+each configured measure).  ``persist`` writes a ``packings`` row, a
+``mu_min`` row and a ``branch_points`` row per inside node and one
+``branches`` row per branch (its V(mu) curves in ``info``).  ``finalize``
+sums the genuine branches into ``volumes`` (per m, mu, measure) and
+writes the observables: branches per parent against N_b = binom(N_c^0, m),
+genuine branches, and the small-mu slope of log V_m^(1/m) against log mu.
+"""
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from sqlalchemy import select
+
+from framework import plotting_families
+from framework.balance import BalanceError
+from framework.config import ConfigError, ExperimentConfig, PluginRef
+from framework.experiments import ExperimentKind, Unit
+from framework.packing import Observables, Packing
+from framework.store import (BranchPointRow, BranchRow, MuMinRow, Observable, PackingRow,
+                             VolumeRow, encode_array, packing_row, parameters_key, row_packing)
+from framework.volumes import line_volume, log_mu_grid, sheet_triangles, sheet_volume, small_mu_slope
+
+MEASURES = ("configuration", "parameter")
+
+
+class ParentSelection(BaseModel):
+    """Which stored packings are parents."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    experiment: str = Field(min_length=1, description="name of a stored jamming_ensemble experiment")
+    m: Literal[0] = Field(0, description="saddle order of the parents (branches grow from m = 0)")
+    one_per_family: bool = Field(True, description="one parent per distinct family (lowest id), or every packing")
+    families: list[int] | None = Field(None, description="only these family labels (default: all)")
+    n: int | None = Field(None, ge=4, description="only parents with this N (default: all)")
+
+
+class MuGrid(BaseModel):
+    """Log-spaced mu values at which V_m(mu) is stored."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    low: float = Field(1e-4, gt=0.0)
+    high: float = Field(10.0, gt=0.0)
+    points: int = Field(51, ge=2, le=10000)
+
+    @model_validator(mode="after")
+    def _order(self):
+        if not self.low < self.high:
+            raise ValueError(f"low ({self.low}) must be below high ({self.high})")
+        return self
+
+
+class SlopeFit(BaseModel):
+    """mu range of the small-mu fit of log V_m^(1/m) against log mu."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    mu_low: float = Field(1e-3, gt=0.0)
+    mu_high: float = Field(3e-2, gt=0.0)
+
+    @model_validator(mode="after")
+    def _order(self):
+        if not self.mu_low < self.mu_high:
+            raise ValueError(f"mu_low ({self.mu_low}) must be below mu_high ({self.mu_high})")
+        return self
+
+
+class SpringNetworkConfig(ExperimentConfig):
+    plugin_fields = {"enumerator": "enumerator", "stability": "stability", "minimizer": "minimizer"}
+
+    kind: Literal["spring_network"]
+    parents: ParentSelection
+    orders: list[int] = Field([1, 2], description="saddle orders to enumerate (1 and/or 2)")
+    enumerator: PluginRef = PluginRef(name="spring_network")
+    stability: PluginRef = PluginRef(name="lp")
+    minimizer: PluginRef = PluginRef(name="fire")
+    mu_grid: MuGrid = MuGrid()
+    measures: list[Literal["configuration", "parameter"]] = Field(
+        list(MEASURES), description="volumes to integrate: configuration space and/or lambda space")
+    slope_fit: SlopeFit = SlopeFit()
+
+    @field_validator("orders")
+    @classmethod
+    def _orders(cls, v):
+        if not v or any(m not in (1, 2) for m in v) or len(set(v)) != len(v):
+            raise ValueError(f"orders must be distinct values among 1 and 2 (got {v})")
+        return sorted(v)
+
+    @field_validator("measures")
+    @classmethod
+    def _measures(cls, v):
+        if not v or len(set(v)) != len(v):
+            raise ValueError(f"measures must be a non-empty list of distinct names among {MEASURES}")
+        return v
+
+    @model_validator(mode="after")
+    def _is_spring_network(self):
+        if self.enumerator.name != "spring_network":
+            raise ValueError(f"enumerator: the spring_network kind needs the 'spring_network' enumerator, "
+                             f"got {self.enumerator.name!r}")
+        return self
+
+
+def _parent_rows(cfg: SpringNetworkConfig, store) -> list[PackingRow]:
+    sel = cfg.parents
+    exp = store.find_experiment(sel.experiment)
+    if exp is None:
+        raise ConfigError(cfg.name, [f"parents.experiment: no stored experiment named {sel.experiment!r}; "
+                                     "run it first (families run ...)"])
+    rows = [r for r in store.packings(exp.id, saddle_order=sel.m)
+            if r.status == "jammed" and (sel.n is None or r.n == sel.n)
+            and (sel.families is None or r.family in sel.families)]
+    if sel.one_per_family:
+        first = {}
+        for r in rows:
+            if r.family is not None and r.family not in first:
+                first[r.family] = r
+        rows = [first[f] for f in sorted(first)]
+    if not rows:
+        raise ConfigError(cfg.name, [f"parents: experiment {sel.experiment!r} has no jammed packings with "
+                                     f"m = {sel.m} matching the selection"])
+    return rows
+
+
+class SpringNetworkKind(ExperimentKind):
+    name = "spring_network"
+    Config = SpringNetworkConfig
+    description = "m = 1, 2 branches of m = 0 packings by the spring-network method; V_m(mu)"
+    plots = {"fig1b": plotting_families.fig1b_lines, "fig2c": plotting_families.fig2c_contour,
+             "fig3": plotting_families.fig3_volumes}
+
+    def check(self, cfg, store):
+        _parent_rows(cfg, store)
+
+    def units(self, cfg, store):
+        out = []
+        for row in _parent_rows(cfg, store):
+            for m in cfg.orders:
+                p = row_packing(row)
+                out.append(Unit(f"parent={row.id}/m={m}", int(row.id), {
+                    "parent_id": int(row.id), "family": row.family, "m": m,
+                    "positions": p.positions.tolist(), "diameters": p.diameters.tolist(),
+                    "box": p.box.tolist()}))
+        return out
+
+    # -- compute -----------------------------------------------------------
+    def execute(self, cfg, unit, registry):
+        pl = unit.payload
+        parent = Packing(np.array(pl["positions"]), np.array(pl["diameters"]), np.array(pl["box"]))
+        enum = cfg.enumerator.create("enumerator", registry)
+        estimator = cfg.stability.create("stability", registry)
+        minimizer = law = None
+        if enum.params.solver == "springs":
+            minimizer = cfg.minimizer.create("minimizer", registry)
+            law = registry.create("contact_law", "frictionless")
+        mu = log_mu_grid(cfg.mu_grid.low, cfg.mu_grid.high, cfg.mu_grid.points)
+        branches = []
+        for br in enum.trace_parent(parent, pl["m"], minimizer, law):
+            branches.append(self._evaluate(br, estimator, mu, cfg.measures, enum.params))
+        return {"parent_id": pl["parent_id"], "family": pl["family"], "m": pl["m"],
+                "n_contacts": branches[0]["system"].k if branches else 0, "branches": branches,
+                "estimator": estimator.describe(), "enumerator": enum.describe()}
+
+    @staticmethod
+    def _mu_min(estimator, system, u):
+        try:
+            return estimator.mu_min(system.kept_network(u))
+        except BalanceError:
+            return None
+
+    def _evaluate(self, br, estimator, mu, measures, eparams):
+        sysm = br.system
+        results = [self._mu_min(estimator, sysm, nd.u) for nd in br.nodes]
+        mus = np.array([math.inf if r is None else r.mu_min for r in results])
+        volumes = {}
+        if sysm.m == 1:
+            s = np.array([nd.coords[0] for nd in br.nodes])
+            e = np.array([nd.margin for nd in br.nodes])
+            for meas in measures:
+                J = np.array([nd.jac_config if meas == "configuration" else nd.jac_param for nd in br.nodes])
+                volumes[meas] = line_volume(s, J, e, mus, mu)
+            ds = np.diff(s)
+            cell = 0.5 * (np.concatenate([[0.0], ds]) + np.concatenate([ds, [0.0]]))
+        else:
+            h = br.info["dlambda"]
+            for meas in measures:
+                grid = {nd.grid: (nd.margin, mu_k, nd.jac_config if meas == "configuration" else 1.0)
+                        for nd, mu_k in zip(br.nodes, mus)}
+                volumes[meas] = sheet_volume(sheet_triangles(grid, h), mu, meas == "configuration")
+            inside = {nd.grid for nd in br.nodes if nd.inside}
+            cell = []
+            for nd in br.nodes:
+                a, b = nd.grid
+                cells = sum(all(c in inside for c in ((a + x, b + y), (a + x - 1, b + y), (a + x, b + y - 1),
+                                                      (a + x - 1, b + y - 1)))
+                            for x in (0, 1) for y in (0, 1))
+                cell.append(0.25 * cells * h * h)
+            cell = np.array(cell)
+        points = []
+        for k, (nd, res) in enumerate(zip(br.nodes, results)):
+            if not nd.inside:
+                continue
+            pos, box = sysm.positions_full(nd.u)
+            net = sysm.kept_network(nd.u)
+            q2, spec = sysm.invariants(nd.u, net.alive)
+            obs = Observables(sysm.parent.n, net.n_prime, net.n_contacts, net.saddle_order, net.z,
+                              float(np.pi * np.sum(sysm.parent.diameters ** 2) / 4 / box[0] ** 2), q2, spec)
+            packing = Packing(pos, sysm.parent.diameters, box, mu=0.0, meta={
+                "status": "branch_point", "solver": br.solver, "lambdas": nd.lam.tolist(),
+                "constraint_error": sysm.constraint_error(nd.u, nd.lam),
+                "min_gap": float(np.min(sysm.gaps(nd.u), initial=np.inf)), "margin": float(nd.margin)})
+            points.append({"packing": packing, "network": net, "obs": obs, "index": k,
+                           "lambdas": nd.lam.tolist(), "coords": list(nd.coords), "mu": res,
+                           "weight": float(nd.jac_config * cell[k])})
+        total = None
+        if "configuration" in measures:
+            total = float(self._total(br, mus))
+        return {"system": sysm, "trace": br, "volumes": {k: v.tolist() for k, v in volumes.items()},
+                "points": points, "measure": total}
+
+    @staticmethod
+    def _total(br, mus):
+        """Configuration-space measure of the whole branch (V at mu = inf)."""
+        if br.system.m == 1:
+            return line_volume([nd.coords[0] for nd in br.nodes], [nd.jac_config for nd in br.nodes],
+                               [nd.margin for nd in br.nodes], mus, [math.inf])[0]
+        grid = {nd.grid: (nd.margin, mu_k, nd.jac_config) for nd, mu_k in zip(br.nodes, mus)}
+        return sheet_volume(sheet_triangles(grid, br.info["dlambda"]), [math.inf])[0]
+
+    # -- store -------------------------------------------------------------
+    def persist(self, session, experiment, unit_row, result):
+        est = result["estimator"]
+        for b in result["branches"]:
+            sysm, br = b["system"], b["trace"]
+            brow = BranchRow(experiment_id=experiment.id, unit_id=unit_row.id,
+                             parent_packing_id=result["parent_id"], m=sysm.m, broken=sysm.broken_global(),
+                             solver=br.solver, n_points=len(b["points"]), end_reason=br.end_reason,
+                             measure=b["measure"], genuine=sysm.genuine,
+                             info={"family": result["family"], "broken_index": list(sysm.broken),
+                                   "n_contacts_parent": sysm.k, "n_prime_parent": sysm.n_prime,
+                                   "volumes": b["volumes"], "nodes": len(br.nodes),
+                                   **{k: v for k, v in br.info.items() if k != "tangent"}})
+            session.add(brow)
+            prow = [packing_row(p["packing"], p["network"], p["obs"], experiment_id=experiment.id,
+                                unit_id=unit_row.id, trial=p["index"]) for p in b["points"]]
+            session.add_all(prow)
+            session.flush()
+            for p, row in zip(b["points"], prow):
+                res = p["mu"]
+                session.add(BranchPointRow(branch_id=brow.id, packing_id=row.id, index=p["index"],
+                                           lambdas=p["lambdas"], arclength=p["coords"],
+                                           mu_min=None if res is None else float(res.mu_min),
+                                           weight=p["weight"]))
+                if res is not None:
+                    session.add(MuMinRow(experiment_id=experiment.id, unit_id=unit_row.id, packing_id=row.id,
+                                         estimator=est["name"], params=est["params"], value=float(res.mu_min),
+                                         status=res.status, residual=_residual(res.residual),
+                                         seconds=res.seconds,
+                                         forces=encode_array(np.stack([res.f_n, res.f_t]))))
+
+    def finalize(self, store, experiment, cfg):
+        mu = log_mu_grid(cfg.mu_grid.low, cfg.mu_grid.high, cfg.mu_grid.points)
+        with store.sessions() as s:
+            rows = list(s.scalars(select(BranchRow).where(BranchRow.experiment_id == experiment.id)))
+        summary = {"orders": {}}
+        with store.transaction() as s:
+            s.query(VolumeRow).filter(VolumeRow.experiment_id == experiment.id).delete()
+            s.query(Observable).filter(Observable.experiment_id == experiment.id).delete()
+
+            def obs(name, value, count, error=0.0, **params):
+                if not (math.isfinite(value) and math.isfinite(error)):
+                    return   # e.g. no slope without two volumes > 0 in the fit range (see the summary)
+                s.add(Observable(experiment_id=experiment.id, observable=name, parameters=parameters_key(**params),
+                                 value=float(value), error=float(error), count=int(count)))
+
+            for m in cfg.orders:
+                mine = [r for r in rows if r.m == m]
+                genuine = [r for r in mine if r.genuine]
+                per_parent = {}
+                for r in mine:
+                    d = per_parent.setdefault(r.parent_packing_id, {"family": r.info["family"], "found": 0,
+                                                                    "genuine": 0, "N_b": math.comb(r.info["n_contacts_parent"], m),
+                                                                    "points": 0, "ends": {}})
+                    d["found"] += 1
+                    d["genuine"] += int(r.genuine)
+                    d["points"] += r.n_points
+                    d["ends"][r.end_reason] = d["ends"].get(r.end_reason, 0) + 1
+                for pid, d in per_parent.items():
+                    obs("branches", d["found"], d["found"], m=m, parent=pid)
+                    obs("genuine_branches", d["genuine"], d["found"], m=m, parent=pid)
+                    obs("N_b", d["N_b"], d["found"], m=m, parent=pid)
+                out = {"parents": {str(k): v for k, v in per_parent.items()}, "branches": len(mine),
+                       "genuine": len(genuine), "points": sum(r.n_points for r in mine), "slope": {}}
+                for meas in cfg.measures:
+                    V = np.zeros(mu.size)
+                    for r in genuine:
+                        V += np.asarray(r.info["volumes"][meas])
+                    for x, v in zip(mu, V):
+                        s.add(VolumeRow(experiment_id=experiment.id, m=m, mu=float(x), measure=meas,
+                                        volume=float(v), n_branches=len(genuine)))
+                    fit = small_mu_slope(mu, V, m, cfg.slope_fit.mu_low, cfg.slope_fit.mu_high)
+                    obs("volume_slope", fit["slope"], fit["points"], fit["error"], m=m, measure=meas,
+                        mu_low=fit["mu_low"], mu_high=fit["mu_high"])
+                    obs("volume_total", V[-1], len(genuine), m=m, measure=meas, mu=float(mu[-1]))
+                    out["slope"][meas] = fit
+                    out.setdefault("V", {})[meas] = V.tolist()
+                if set(MEASURES) <= set(cfg.measures):
+                    # shape difference of the two measures: V normalised at the top of the grid
+                    Vc, Vp = np.asarray(out["V"]["configuration"]), np.asarray(out["V"]["parameter"])
+                    ok = (Vc > 0) & (Vp > 0)
+                    diff = float(np.max(np.abs(np.log(Vc[ok] / Vc[-1]) - np.log(Vp[ok] / Vp[-1])))) if ok.any() else math.nan
+                    obs("measure_shape_difference", diff, int(ok.sum()), m=m)
+                    out["measure_shape_difference"] = diff
+                summary["orders"][str(m)] = out
+        summary["mu"] = mu.tolist()
+        return summary
+
+
+def _residual(x: float) -> float:
+    """A certificate's residual; inf when there is no certificate (mu_min =
+    inf: NaN would be stored as NULL in a NOT NULL column)."""
+    return float(x) if math.isfinite(x) else math.inf

@@ -1,0 +1,144 @@
+"""Figures of spring-network experiments (Shen et al., Figs. 1b, 2c and 3).
+
+Each function has the signature of :attr:`ExperimentKind.plots`:
+``(store, experiment_row, config, path) -> path``.
+"""
+from __future__ import annotations
+
+
+import numpy as np
+from sqlalchemy import select
+
+from framework.plotting import figure, save
+from framework.store import BranchPointRow, BranchRow, PackingRow, VolumeRow
+
+
+def _branches(store, experiment_id: int, m: int) -> list[BranchRow]:
+    with store.sessions() as s:
+        return list(s.scalars(select(BranchRow).where(BranchRow.experiment_id == experiment_id,
+                                                      BranchRow.m == m).order_by(BranchRow.id)))
+
+
+def _points(store, branch_id: int) -> list[tuple[BranchPointRow, PackingRow]]:
+    with store.sessions() as s:
+        q = (select(BranchPointRow, PackingRow).join(PackingRow, PackingRow.id == BranchPointRow.packing_id)
+             .where(BranchPointRow.branch_id == branch_id).order_by(BranchPointRow.index))
+        return [(bp, p) for bp, p in s.execute(q)]
+
+
+def _packing(store, packing_id: int) -> PackingRow | None:
+    with store.sessions() as s:
+        return s.get(PackingRow, packing_id)
+
+
+def showcase_parent(store, experiment_id: int) -> int | None:
+    """The parent the single-parent figures show: the densest one (the
+    paper circles a packing in the lower right of the q2-phi_J plane)."""
+    parents = {b.parent_packing_id for b in _branches(store, experiment_id, 1)} or \
+        {b.parent_packing_id for b in _branches(store, experiment_id, 2)}
+    rows = [r for r in (_packing(store, pid) for pid in parents) if r is not None]
+    return max(rows, key=lambda r: r.phi).id if rows else None
+
+
+def cundall_strack_m1(store, n: int) -> list[PackingRow]:
+    """Jammed m = 1 packings of N disks from frictional (mu > 0)
+    jamming_ensemble experiments stored in the same database."""
+    out = []
+    for exp in store.experiments():
+        if exp.kind != "jamming_ensemble":
+            continue
+        law = (exp.config or {}).get("contact_law", {})
+        if (law.get("name") if isinstance(law, dict) else law) != "cundall_strack":
+            continue
+        out += [r for r in store.packings(exp.id, n=n, saddle_order=1) if r.status == "jammed" and r.mu > 0]
+    return out
+
+
+def fig1b_lines(store, experiment, cfg, path):
+    """Fig. 1b: m = 1 branches (lines) of one parent in the q2-phi_J plane,
+    with the Cundall-Strack m = 1 packings of the same N on top."""
+    fig, ax = figure()
+    pid = showcase_parent(store, experiment.id)
+    if pid is None:
+        ax.text(0.5, 0.5, "no m = 1 branches stored", ha="center", transform=ax.transAxes)
+        return save(fig, path)
+    parent = _packing(store, pid)
+    phis, q2s = [parent.phi], [parent.q2]
+    for k, b in enumerate(br for br in _branches(store, experiment.id, 1) if br.parent_packing_id == pid):
+        pts = _points(store, b.id)
+        x = [p.phi for _, p in pts]
+        y = [p.q2 for _, p in pts]
+        phis += x
+        q2s += y
+        ax.plot(x, y, "-", lw=1.2, color=f"C{k % 10}", label=f"break {b.broken[0][:2]}" if k < 12 else None)
+    ax.plot([parent.phi], [parent.q2], "o", ms=12, mfc="none", mec="k", label="m = 0 parent")
+    cs = cundall_strack_m1(store, parent.n)
+    if cs:
+        pad_x = 0.1 * (max(phis) - min(phis)) + 1e-4
+        pad_y = 0.1 * (max(q2s) - min(q2s)) + 1e-3
+        near = [r for r in cs if min(phis) - pad_x <= r.phi <= max(phis) + pad_x
+                and min(q2s) - pad_y <= r.q2 <= max(q2s) + pad_y]
+        for mu in sorted({r.mu for r in near}):
+            sel = [r for r in near if r.mu == mu]
+            ax.plot([r.phi for r in sel], [r.q2 for r in sel], "^", ms=4, mfc="none", label=f"CS m = 1, mu = {mu:g}")
+    ax.set_xlabel(r"$\phi_J^m$")
+    ax.set_ylabel(r"$q_2$")
+    ax.set_title(f"{experiment.name}: m = 1 branches of packing {pid} (N = {parent.n})")
+    ax.legend(fontsize=6, ncol=2)
+    return save(fig, path)
+
+
+def fig2c_contour(store, experiment, cfg, path):
+    """Fig. 2c: log10 mu_min over one m = 2 branch of the showcase parent
+    (the genuine branch with most points), on its (lambda_1, lambda_2) grid."""
+    fig, ax = figure()
+    pid = showcase_parent(store, experiment.id)
+    sheets = [b for b in _branches(store, experiment.id, 2) if b.genuine and (pid is None or b.parent_packing_id == pid)]
+    if not sheets:
+        ax.text(0.5, 0.5, "no m = 2 branches stored", ha="center", transform=ax.transAxes)
+        return save(fig, path)
+    b = max(sheets, key=lambda r: r.n_points)
+    pts = _points(store, b.id)
+    lam = np.array([bp.lambdas for bp, _ in pts])
+    mu = np.array([np.nan if bp.mu_min is None else bp.mu_min for bp, _ in pts], dtype=float)
+    ok = np.isfinite(mu) & (mu > 0)
+    if ok.sum() >= 3:
+        tc = ax.tricontourf(lam[ok, 0], lam[ok, 1], np.log10(mu[ok]), levels=20, cmap="viridis")
+        fig.colorbar(tc, ax=ax, label=r"$\log_{10}\mu_{\min}$")
+    ax.plot(lam[~ok, 0], lam[~ok, 1], "x", ms=3, color="0.5", label=r"$\mu_{\min} = \infty$ or 0")
+    ax.set_xlabel(r"$\lambda_1 = r/\sigma$ of " + f"{b.broken[0][:2]}")
+    ax.set_ylabel(r"$\lambda_2 = r/\sigma$ of " + f"{b.broken[1][:2]}")
+    ax.set_title(f"{experiment.name}: m = 2 branch {b.id} ({b.n_points} points, end: {b.end_reason})", fontsize=8)
+    if (~ok).any():
+        ax.legend(fontsize=7)
+    return save(fig, path)
+
+
+def fig3_volumes(store, experiment, cfg, path):
+    """Fig. 3: V_m(mu)^(1/m) against mu (log-log) per m and measure, with a
+    dashed slope-1 guide through each configuration-space curve."""
+    fig, ax = figure()
+    with store.sessions() as s:
+        rows = list(s.scalars(select(VolumeRow).where(VolumeRow.experiment_id == experiment.id)
+                              .order_by(VolumeRow.m, VolumeRow.measure, VolumeRow.mu)))
+    marks = {1: "s", 2: "o"}
+    for (m, meas) in sorted({(r.m, r.measure) for r in rows}):
+        sel = [r for r in rows if r.m == m and r.measure == meas and r.volume > 0]
+        if not sel:
+            continue
+        mu = np.array([r.mu for r in sel])
+        v = np.array([r.volume for r in sel]) ** (1.0 / m)
+        fill = "full" if meas == "configuration" else "none"
+        ax.loglog(mu, v, marks.get(m, "d") + ("-" if meas == "configuration" else ":"), ms=4, fillstyle=fill,
+                  color=f"C{m - 1}", label=f"m = {m}, {meas}")
+        if meas == "configuration":
+            k = len(mu) // 3
+            ax.loglog(mu, v[k] * mu / mu[k], "--", color="0.4", lw=0.8)
+    ax.set_xlabel(r"$\mu$")
+    ax.set_ylabel(r"$V_m(\mu)^{1/m}$")
+    ax.set_title(f"{experiment.name}: dashed lines have slope 1")
+    ax.legend(fontsize=7)
+    return save(fig, path)
+
+
+__all__ = ["fig1b_lines", "fig2c_contour", "fig3_volumes", "showcase_parent", "cundall_strack_m1"]

@@ -1,0 +1,379 @@
+"""Tracing a branch: pseudo-arclength continuation of m = 1 lines, flood
+fill of m = 2 sheets on a (lambda_1, lambda_2) grid, for either solver.
+
+Result: a :class:`BranchTrace` of :class:`Node` s.  Every node carries the
+state u (backbone positions and box, see :mod:`spring_constraints`), the
+broken lambdas, its coordinates on the branch (arclength s for a line,
+lambda - 1 for a sheet), the measure elements (the configuration-space
+Jacobian and the parameter-space one), its margin (min of the gap and
+tension margins; positive inside) and whether it is *inside* (a stored
+branch point) or a converged neighbour just outside the sheet (kept only
+so that :mod:`framework.volumes` can clip the sheet's edge).
+
+Configuration-space metric (docs/spring_network.md): Euclidean in the
+backbone positions in units of the small diameter, centre-of-mass
+translation removed (the gauge keeps the centre of mass fixed, so every
+tangent has zero mean displacement), plus dL^2 of the cell side when
+``metric_box``.  Line element |du/ds|, sheet element sqrt(det(T^T T)) with
+T = du/dlambda (Gram determinant).  Parameter space: |dlambda/ds| for a
+line, 1 (dlambda_1 dlambda_2) for a sheet.
+"""
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from plugins.enumerators.spring_constraints import ConstraintSystem
+
+
+@dataclass
+class Node:
+    u: np.ndarray
+    lam: np.ndarray
+    coords: list            # line: [s]; sheet: [lambda_1 - 1, lambda_2 - 1]
+    jac_config: float       # configuration-space measure element
+    jac_param: float        # parameter-space measure element
+    margin: float
+    inside: bool = True
+    grid: tuple | None = None   # sheet: integer grid index (a, b)
+    info: dict = field(default_factory=dict)
+
+
+@dataclass
+class BranchTrace:
+    system: ConstraintSystem
+    solver: str
+    nodes: list
+    end_reason: str
+    info: dict = field(default_factory=dict)
+
+    @property
+    def points(self) -> list:
+        return [nd for nd in self.nodes if nd.inside]
+
+
+class Tracer:
+    """Shared machinery: margins, Newton at fixed lambda, measure elements."""
+
+    def __init__(self, system: ConstraintSystem, params, jammer=None):
+        self.sys = system
+        self.p = params
+        self.jammer = jammer   # SpringJammer for solver "springs"
+        self.box_weight = 1.0 if params.metric_box else 0.0
+        self.n_solves = 0
+
+    # -- margins ------------------------------------------------------------
+    def margins(self, u: np.ndarray, lam, include_lambda: bool) -> dict:
+        """All margins (positive inside) of state u."""
+        out = {"gap": float(np.min(self.sys.gaps(u), initial=np.inf))}
+        if include_lambda:
+            out["recontact"] = float(np.min(np.asarray(lam) - 1.0))
+        if self.p.tension == "spring":
+            out["tension"], out["f_min"], out["pressure"] = self.sys.spring_margin(u)
+        else:
+            out["tension"] = self.sys.frictional_margin(u)
+        return out
+
+    @staticmethod
+    def margin_value(mg: dict) -> float:
+        return min(v for k, v in mg.items() if k in ("gap", "recontact", "tension"))
+
+    @staticmethod
+    def reason(mg: dict) -> str:
+        """Which end a state beyond the branch has reached."""
+        worst = min(("gap", "recontact", "tension"), key=lambda k: mg.get(k, np.inf))
+        if worst in ("gap", "recontact"):
+            return "contact"
+        if "pressure" in mg and mg["pressure"] < abs(mg["f_min"]):
+            return "singular"
+        return "tension"
+
+    # -- measure elements ---------------------------------------------------
+    def metric_norm(self, du: np.ndarray) -> float:
+        """|du| in the configuration metric (du has zero mean displacement)."""
+        dx = du[:-1]
+        return float(np.sqrt(dx @ dx + self.box_weight * du[-1] ** 2))
+
+    def gram_element(self, T: np.ndarray) -> float:
+        """sqrt det(T^T G T) for T = du/dlambda (columns)."""
+        G = T.copy()
+        G[-1] *= np.sqrt(self.box_weight)
+        return float(np.sqrt(max(np.linalg.det(G.T @ G), 0.0)))
+
+    # -- Newton at fixed lambda ----------------------------------------------
+    def newton(self, u: np.ndarray, lam):
+        """Solve g(u, lam) = 0 from ``u``; returns (u, converged)."""
+        p = self.p
+        u = np.array(u, dtype=np.float64, copy=True)
+        for _ in range(p.newton_max_iter):
+            self.n_solves += 1
+            g = self.sys.residual(u, lam)
+            if not np.all(np.isfinite(g)):
+                return u, False
+            if np.max(np.abs(g)) < p.newton_tol:
+                return u, True
+            try:
+                u -= np.linalg.solve(self.sys.jacobian(u), g)
+            except np.linalg.LinAlgError:
+                return u, False
+        g = self.sys.residual(u, lam)
+        return u, bool(np.all(np.isfinite(g)) and np.max(np.abs(g)) < p.newton_tol)
+
+    def solve_at(self, lam, u_guess: np.ndarray, u_prev: np.ndarray | None = None, lam_prev=None):
+        """One branch point at fixed lambda with the configured solver."""
+        if self.jammer is not None:
+            u, info = self.jammer.solve(lam, u_guess)
+            self.n_solves += 1
+            return u, info
+        if u_prev is not None:
+            # tangent predictor from the neighbour
+            try:
+                u_guess = u_prev + self.sys.dudlambda(u_prev) @ (np.asarray(lam) - np.asarray(lam_prev))
+            except np.linalg.LinAlgError:
+                pass
+        u, ok = self.newton(u_guess, lam)
+        return (u if ok else None), ({} if ok else {"failure": "newton"})
+
+    def parent_state(self) -> np.ndarray:
+        """lambda = 1: the parent, polished onto the constraints (its
+        contacts overlap by ~1e-8 at the jamming window)."""
+        u, ok = self.newton(self.sys.u0(), np.ones(self.sys.m))
+        if not ok:
+            raise RuntimeError("Newton did not converge at lambda = 1 (singular parent network?)")
+        return u
+
+
+# --------------------------------------------------------------------------
+# m = 1: lines
+# --------------------------------------------------------------------------
+class LineTracer(Tracer):
+    """Pseudo-arclength continuation (direct) or a lambda grid (springs)."""
+
+    def trace(self) -> BranchTrace:
+        if self.jammer is None:
+            return self._arclength()
+        return self._lambda_grid()
+
+    # direct -----------------------------------------------------------------
+    def _augmented(self, y):
+        u, lam = y[:-1], y[-1:]
+        J = np.hstack([self.sys.jacobian(u), self.sys.jacobian_lambda()])
+        return J, self.sys.residual(u, lam)
+
+    def _tangent(self, y, t_prev):
+        J, _ = self._augmented(y)
+        A = np.vstack([J, t_prev[None, :]])
+        rhs = np.zeros(A.shape[0])
+        rhs[-1] = 1.0
+        t = np.linalg.solve(A, rhs)
+        return t / np.linalg.norm(t)
+
+    def _corrector(self, y_pred, t):
+        p = self.p
+        y = y_pred.copy()
+        for _ in range(p.newton_max_iter):
+            self.n_solves += 1
+            J, g = self._augmented(y)
+            if not np.all(np.isfinite(g)):
+                return None
+            if np.max(np.abs(g)) < p.newton_tol and abs(t @ (y - y_pred)) < p.newton_tol:
+                return y
+            A = np.vstack([J, t[None, :]])
+            rhs = np.concatenate([g, [t @ (y - y_pred)]])
+            try:
+                y = y - np.linalg.solve(A, rhs)
+            except np.linalg.LinAlgError:
+                return None
+        J, g = self._augmented(y)
+        return y if np.max(np.abs(g)) < p.newton_tol else None
+
+    def _node(self, y, t, s):
+        u, lam = y[:-1], y[-1:]
+        mg = self.margins(u, lam, include_lambda=s > 0)
+        return Node(u, lam.copy(), [float(s)], self.metric_norm(t[:-1]), float(abs(t[-1])),
+                    self.margin_value(mg) if s > 0 else max(self.margin_value(mg), 0.0),
+                    info={"tangent": t})
+
+    def _arclength(self) -> BranchTrace:
+        p = self.p
+        u0 = self.parent_state()
+        y = np.concatenate([u0, [1.0]])
+        t0 = np.concatenate([self.sys.dudlambda(u0)[:, 0], [1.0]])
+        t = t0 / np.linalg.norm(t0)
+        nodes = [self._node(y, t, 0.0)]
+        s, reason = 0.0, "max_points"
+        while len(nodes) < p.max_points:
+            h, y_new = p.ds, None
+            while h >= p.ds * 1e-6:
+                y_new = self._corrector(y + h * t, t)
+                if y_new is not None and np.linalg.norm(y_new - y) < 2.0 * h:
+                    break
+                y_new, h = None, 0.5 * h
+            if y_new is None:
+                reason = "singular"
+                break
+            if y_new[-1] > p.lambda_max:
+                reason = "lambda_max"
+                break
+            t_new = self._tangent(y_new, t)
+            nd = self._node(y_new, t_new, s + h)
+            if nd.margin > 0.0:
+                y, t, s = y_new, t_new, s + h
+                nodes.append(nd)
+                continue
+            # an end lies within (0, h]: bisect the step length
+            mg_out = self.margins(y_new[:-1], y_new[-1:], True)
+            reason = self.reason(mg_out)
+            lo, hi, best = 0.0, h, None
+            while hi - lo > p.event_tol:
+                mid = 0.5 * (lo + hi)
+                ym = self._corrector(y + mid * t, t)
+                if ym is None:
+                    hi = mid
+                    continue
+                tm = self._tangent(ym, t)
+                ndm = self._node(ym, tm, s + mid)
+                if ndm.margin > 0.0:
+                    lo, best = mid, ndm
+                else:
+                    hi = mid
+            if best is not None:
+                nodes.append(best)
+            break
+        return BranchTrace(self.sys, "direct", nodes, reason, {"solves": self.n_solves})
+
+    # springs ----------------------------------------------------------------
+    def _lambda_grid(self) -> BranchTrace:
+        """lambda = 1, 1 + dlambda, ... with jam at each; the end is
+        bisected in lambda.  Measure elements by finite differences."""
+        p = self.p
+        u = self.parent_state()
+        us, lams = [u], [1.0]
+        reason = "max_points"
+        while len(us) < p.max_points:
+            lam = lams[-1] + p.dlambda
+            if lam > p.lambda_max:
+                reason = "lambda_max"
+                break
+            u_new, info = self.solve_at(np.array([lam]), us[-1])
+            if u_new is not None and self.margin_value(self.margins(u_new, [lam], True)) > 0:
+                us.append(u_new)
+                lams.append(lam)
+                continue
+            reason = _failure_reason(info, self, u_new, lam)
+            lo, hi = lams[-1], lam
+            best = None
+            while hi - lo > p.event_tol:
+                mid = 0.5 * (lo + hi)
+                um, _ = self.solve_at(np.array([mid]), us[-1])
+                if um is not None and self.margin_value(self.margins(um, [mid], True)) > 0:
+                    lo, best = mid, um
+                else:
+                    hi = mid
+            if best is not None:
+                us.append(best)
+                lams.append(lo)
+            break
+        lam_arr = np.array(lams)
+        U = np.array(us)
+        nodes = []
+        for k in range(len(us)):
+            a, b = max(k - 1, 0), min(k + 1, len(us) - 1)
+            du = (U[b] - U[a]) / (lam_arr[b] - lam_arr[a]) if b > a else np.zeros_like(U[k])
+            mg = self.margins(U[k], [lam_arr[k]], include_lambda=k > 0)
+            nodes.append(Node(U[k], np.array([lam_arr[k]]), [float(lam_arr[k] - 1.0)],
+                              self.metric_norm(du), 1.0, max(self.margin_value(mg), 0.0) if k == 0
+                              else self.margin_value(mg)))
+        return BranchTrace(self.sys, "springs", nodes, reason, {"solves": self.n_solves})
+
+
+def _failure_reason(info: dict, tracer: Tracer, u, lam) -> str:
+    if u is not None:
+        return tracer.reason(tracer.margins(u, [lam], True))
+    f = info.get("failure", "singular")
+    return {"newton": "singular"}.get(f, f)
+
+
+# --------------------------------------------------------------------------
+# m = 2: sheets
+# --------------------------------------------------------------------------
+class SheetTracer(Tracer):
+    """Flood fill of the (lambda_1, lambda_2) grid with spacing dlambda from
+    the parent at (1, 1).  A node is *inside* when its margin (gap and
+    tension; the lambda >= 1 edges are the grid's own boundary) is positive;
+    inside nodes are expanded to their four neighbours, outside nodes are
+    kept for edge clipping and not expanded; nodes whose solve fails are
+    missing, and cells touching them do not count."""
+
+    def trace(self) -> BranchTrace:
+        p = self.p
+        h = p.dlambda
+        u0 = self.parent_state()
+        start = self._make(u0, np.ones(2), (0, 0))
+        start.margin = max(start.margin, 0.0)
+        start.inside = True
+        grid = {(0, 0): start}
+        queue = deque([(0, 0)])
+        reasons: dict[str, int] = {}
+        while queue:
+            a, b = queue.popleft()
+            nb = grid[(a, b)]
+            for da, db in ((1, 0), (0, 1), (-1, 0), (0, -1)):
+                key = (a + da, b + db)
+                if key[0] < 0 or key[1] < 0 or key in grid or key in reasons:
+                    continue
+                lam = 1.0 + h * np.array(key, dtype=np.float64)
+                if lam.max() > p.lambda_max:
+                    reasons["lambda_max"] = reasons.get("lambda_max", 0) + 1
+                    continue
+                if len(grid) >= p.max_points:
+                    reasons["max_points"] = reasons.get("max_points", 0) + 1
+                    continue
+                u, info = self.solve_at(lam, nb.u, nb.u, nb.lam)
+                if u is None:
+                    r = _failure_reason(info, self, None, lam)
+                    reasons[r] = reasons.get(r, 0) + 1
+                    continue
+                nd = self._make(u, lam, key)
+                grid[key] = nd
+                if nd.inside:
+                    queue.append(key)
+                else:
+                    r = self.reason(nd.info["margins"])
+                    reasons[r] = reasons.get(r, 0) + 1
+        nodes = list(grid.values())
+        if self.jammer is not None:
+            self._finite_difference_elements(grid, h)
+        end = max(reasons, key=reasons.get) if reasons else "closed"
+        return BranchTrace(self.sys, "direct" if self.jammer is None else "springs", nodes, end,
+                           {"solves": self.n_solves, "edge_reasons": reasons, "dlambda": h})
+
+    def _make(self, u, lam, key) -> Node:
+        mg = self.margins(u, lam, include_lambda=False)
+        value = self.margin_value(mg)
+        if self.jammer is None:
+            T = self.sys.dudlambda(u)
+            jc = self.gram_element(T)
+        else:
+            jc = np.nan  # filled by finite differences once the grid is known
+        return Node(u, np.array(lam, dtype=np.float64), [float(lam[0] - 1.0), float(lam[1] - 1.0)],
+                    jc, 1.0, value, value > 0.0, key, {"margins": mg})
+
+    def _finite_difference_elements(self, grid: dict, h: float) -> None:
+        """Springs solver: T = du/dlambda by (central where possible)
+        differences over converged neighbours."""
+        for (a, b), nd in grid.items():
+            cols = []
+            for e in ((1, 0), (0, 1)):
+                fwd, bwd = grid.get((a + e[0], b + e[1])), grid.get((a - e[0], b - e[1]))
+                if fwd is not None and bwd is not None:
+                    cols.append((fwd.u - bwd.u) / (2 * h))
+                elif fwd is not None:
+                    cols.append((fwd.u - nd.u) / h)
+                elif bwd is not None:
+                    cols.append((nd.u - bwd.u) / h)
+                else:
+                    cols.append(None)
+            nd.jac_config = self.gram_element(np.stack(cols, axis=1)) if all(c is not None for c in cols) else 0.0

@@ -1,0 +1,310 @@
+"""The constraint system of a spring-network branch (docs/spring_network.md).
+
+From an m = 0 frictionless parent packing, the non-rattler backbone (N'
+disks, K = N_c^0 = 2N' - 1 contacts) becomes a bar network.  Contact c
+joins backbone disks i < j through a fixed integer image vector n_c::
+
+    r_c(X, L) = X_j - X_i + n_c L,        g_c = |r_c| / s_c - lambda_c
+
+with lambda_c = 1 for kept contacts and lambda_c > 1 for the m broken
+ones.  The unknowns are u = (X (N' x 2, flattened x0, y0, x1, ...), L): the
+backbone positions, *unwrapped* (never folded back into the cell, so n_c
+stays valid as disks move), and the side L of the square cell; changing L
+at fixed X changes only the images, which makes that direction translation
+invariant.  The translation gauge is fixed by two extra equations, the
+backbone centre of mass stays at the parent's.  That is K + 2 = 2N' + 1
+equations for 2N' + 1 unknowns: for given lambdas the solution is locally
+unique and the branch is m-dimensional.
+
+Rattlers of the parent are not in the system: they are carried along
+affinely with the cell (x_r L / L_0) in the stored packings, their
+positions are arbitrary, and they are excluded from every overlap check,
+from q2 and from the balance problems.
+
+Margins (positive inside a branch, zero at its end):
+
+* ``gap``: min r/s - 1 over every non-constraint backbone pair and image,
+  and lambda_k - 1 of the broken pairs (a broken pair that closes again);
+* ``spring`` (tension mode "spring"): the self-stress f of the bar network
+  (kept contacts and broken pairs as bars; unit vector, unique up to sign
+  when the network is generic), oriented to positive pressure
+  P = sum_c f_c |r_c| / sum_c |r_c|; margin = min over kept f_c times |P|.
+  It vanishes where a kept contact unloads (beyond: it would need tension,
+  and the paper's spring network opens it) and where P = 0, which is where
+  the constraint Jacobian d g / d u is singular (a fold of the branch in
+  lambda);
+* ``frictional`` (tension mode "frictional"): the largest t with f_n >= t
+  at every kept contact over balancing frictional forces with
+  sum f_n = 1 (any f_t): t < 0 means every frictional force solution needs
+  a negative normal force somewhere (mu_min = inf at every mu).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+import scipy.linalg
+import scipy.optimize
+
+from framework.balance import BalanceError, balance_problem
+from framework.packing import (ContactNetwork, Packing, backbone_mask, distance_matrix, find_contacts,
+                               minimum_image, q2_invariant, spectrum, wrap)
+
+OFFSETS = np.array([(a, b) for a in (-1, 0, 1) for b in (-1, 0, 1)], dtype=np.int64)
+
+
+class ParentError(ValueError):
+    """The parent is not an m = 0 frictionless packing in a square cell."""
+
+
+@dataclass(frozen=True)
+class ConstraintSystem:
+    """Bar network of one parent with a chosen set of broken contacts."""
+
+    parent: Packing
+    disks: np.ndarray      # (N',) global indices of the parent's non-rattlers
+    pairs: np.ndarray      # (K, 2) local indices into ``disks``, i < j
+    images: np.ndarray     # (K, 2) integer image vectors n_c
+    s: np.ndarray          # (K,) contact distances (d_i + d_j) / 2
+    broken: tuple          # indices into the K constraints
+    x0: np.ndarray         # (N', 2) parent backbone positions
+    L0: float
+
+    # -- construction ----------------------------------------------------
+    @classmethod
+    def from_parent(cls, parent: Packing, broken=()) -> "ConstraintSystem":
+        box = parent.box
+        if abs(box[0] - box[1]) > 1e-12 * box[0]:
+            raise ParentError(f"the spring network needs a square cell, got box {tuple(box)}")
+        pairs, shifts, branch, dist = find_contacts(parent.positions, parent.diameters, box)
+        alive = backbone_mask(parent.n, pairs, 3)
+        live = alive[pairs[:, 0]] & alive[pairs[:, 1]]
+        pairs, branch = pairs[live], branch[live]
+        disks = np.flatnonzero(alive)
+        n_prime = disks.size
+        if n_prime == 0 or len(pairs) != 2 * n_prime - 1:
+            raise ParentError(f"parent is not an m = 0 packing: N' = {n_prime}, N_c = {len(pairs)}, "
+                              f"N_c^0 = {2 * n_prime - 1}")
+        local = np.full(parent.n, -1, dtype=np.int64)
+        local[disks] = np.arange(n_prime)
+        x = parent.positions
+        L = float(box[0])
+        images = np.rint((branch - (x[pairs[:, 1]] - x[pairs[:, 0]])) / L).astype(np.int64)
+        s = 0.5 * (parent.diameters[pairs[:, 0]] + parent.diameters[pairs[:, 1]])
+        broken = tuple(sorted(int(b) for b in broken))
+        if any(not 0 <= b < len(pairs) for b in broken) or len(set(broken)) != len(broken):
+            raise ValueError(f"broken contacts {broken} must be distinct indices below {len(pairs)}")
+        return cls(parent, disks, local[pairs], images, s, broken, x[disks].copy(), L)
+
+    @property
+    def n_prime(self) -> int:
+        return int(self.disks.size)
+
+    @property
+    def k(self) -> int:
+        return int(self.pairs.shape[0])
+
+    @property
+    def m(self) -> int:
+        return len(self.broken)
+
+    @property
+    def n_unknowns(self) -> int:
+        return 2 * self.n_prime + 1
+
+    @cached_property
+    def kept(self) -> np.ndarray:
+        mask = np.ones(self.k, dtype=bool)
+        mask[list(self.broken)] = False
+        return mask
+
+    def with_broken(self, broken) -> "ConstraintSystem":
+        b = tuple(sorted(int(x) for x in broken))
+        return ConstraintSystem(self.parent, self.disks, self.pairs, self.images, self.s, b, self.x0, self.L0)
+
+    def broken_global(self) -> list[list[int]]:
+        """Broken contacts as [i, j, n_x, n_y] with global disk indices."""
+        return [[int(self.disks[self.pairs[c, 0]]), int(self.disks[self.pairs[c, 1]]),
+                 int(self.images[c, 0]), int(self.images[c, 1])] for c in self.broken]
+
+    @cached_property
+    def frictional_alive(self) -> np.ndarray:
+        """(N',) non-rattlers of the kept network with the frictional
+        threshold (>= 2 contacts), iterative removal."""
+        return backbone_mask(self.n_prime, self.pairs[self.kept], 2)
+
+    @property
+    def genuine(self) -> bool:
+        """False when the broken contacts leave a disk with a single kept
+        contact (it becomes a rattler: a lower-order family)."""
+        return bool(self.frictional_alive.all())
+
+    # -- state vector ----------------------------------------------------
+    def u0(self) -> np.ndarray:
+        return np.concatenate([self.x0.ravel(), [self.L0]])
+
+    @staticmethod
+    def split(u: np.ndarray) -> tuple[np.ndarray, float]:
+        return u[:-1].reshape(-1, 2), float(u[-1])
+
+    def lambdas_full(self, lam) -> np.ndarray:
+        full = np.ones(self.k)
+        full[list(self.broken)] = np.asarray(lam, dtype=np.float64)
+        return full
+
+    def bars(self, u: np.ndarray) -> np.ndarray:
+        """(K, 2) bar vectors r_c."""
+        X, L = self.split(u)
+        return X[self.pairs[:, 1]] - X[self.pairs[:, 0]] + self.images * L
+
+    def residual(self, u: np.ndarray, lam) -> np.ndarray:
+        """g (K) followed by the two gauge equations."""
+        X, _ = self.split(u)
+        r = self.bars(u)
+        g = np.hypot(r[:, 0], r[:, 1]) / self.s - self.lambdas_full(lam)
+        return np.concatenate([g, X.mean(axis=0) - self.x0.mean(axis=0)])
+
+    def jacobian(self, u: np.ndarray) -> np.ndarray:
+        """d(residual)/du, (2N' + 1) x (2N' + 1)."""
+        r = self.bars(u)
+        d = np.hypot(r[:, 0], r[:, 1])
+        nrm = r / (d * self.s)[:, None]
+        k, n = self.k, self.n_prime
+        J = np.zeros((k + 2, 2 * n + 1))
+        rows = np.arange(k)
+        for comp in (0, 1):
+            J[rows, 2 * self.pairs[:, 1] + comp] += nrm[:, comp]
+            J[rows, 2 * self.pairs[:, 0] + comp] -= nrm[:, comp]
+        J[rows, -1] = np.sum(nrm * self.images, axis=1)
+        J[k, 0:2 * n:2] = 1.0 / n
+        J[k + 1, 1:2 * n:2] = 1.0 / n
+        return J
+
+    def jacobian_lambda(self) -> np.ndarray:
+        """d(residual)/d(lambda_broken), (2N' + 1) x m."""
+        J = np.zeros((self.k + 2, self.m))
+        for a, c in enumerate(self.broken):
+            J[c, a] = -1.0
+        return J
+
+    def dudlambda(self, u: np.ndarray) -> np.ndarray:
+        """Tangent of the branch at fixed gauge: du/dlambda, (2N' + 1) x m."""
+        return -np.linalg.solve(self.jacobian(u), self.jacobian_lambda())
+
+    # -- checks ----------------------------------------------------------
+    @cached_property
+    def _pair_list(self):
+        i, j = np.triu_indices(self.n_prime, k=1)
+        index = {(int(a), int(b)): p for p, (a, b) in enumerate(zip(i, j))}
+        pc = np.array([index[(int(a), int(b))] for a, b in self.pairs], dtype=np.int64)
+        sp = 0.5 * (self.parent.diameters[self.disks[i]] + self.parent.diameters[self.disks[j]])
+        return i, j, pc, sp
+
+    def gaps(self, u: np.ndarray) -> np.ndarray:
+        """r/s - 1 of every non-constraint backbone pair image near contact
+        (the 9 images around the minimum one)."""
+        X, L = self.split(u)
+        i, j, pc, sp = self._pair_list
+        base = X[j] - X[i]
+        m0 = -np.rint(base / L).astype(np.int64)
+        cand = m0[:, None, :] + OFFSETS[None, :, :]               # (P, 9, 2)
+        vec = base[:, None, :] + cand * L
+        gap = np.hypot(vec[..., 0], vec[..., 1]) / sp[:, None] - 1.0
+        for c in range(self.k):
+            same = np.all(cand[pc[c]] == self.images[c], axis=1)
+            gap[pc[c], same] = np.inf
+        return gap.ravel()
+
+    def constraint_error(self, u: np.ndarray, lam) -> float:
+        """max |r_c / s_c - lambda_c| over the K constraints."""
+        return float(np.max(np.abs(self.residual(u, lam)[:self.k])))
+
+    # -- force balance ---------------------------------------------------
+    def _network(self, u: np.ndarray, which: np.ndarray, alive_local: np.ndarray,
+                 min_contacts: int) -> ContactNetwork:
+        """ContactNetwork of the constraints in ``which`` at state u, over
+        the backbone disks only (local indexing of a packing of the backbone)."""
+        X, L = self.split(u)
+        r = self.bars(u)[which]
+        pairs = self.pairs[which]
+        box = np.array([L, L])
+        shifts = np.rint((r - minimum_image(X[pairs[:, 1]] - X[pairs[:, 0]], box)) / L).astype(np.int64)
+        d = self.parent.diameters[self.disks]
+        return ContactNetwork(X, d, box, pairs, shifts, r, np.hypot(r[:, 0], r[:, 1]),
+                              alive_local, min_contacts)
+
+    def self_stress(self, u: np.ndarray) -> tuple[np.ndarray, float]:
+        """(f, P): unit self-stress of the bar network oriented to P >= 0,
+        and its pressure P = sum f_c |r_c| / sum |r_c|."""
+        net = self._network(u, np.ones(self.k, dtype=bool), np.ones(self.n_prime, dtype=bool), 1)
+        prob = balance_problem(net, frictional=False, require_connected=False)
+        _, sv, vt = scipy.linalg.svd(prob.dense, full_matrices=True)
+        f = vt[-1]
+        P = float(np.dot(f, net.distances) / np.sum(net.distances))
+        if P < 0:
+            f, P = -f, -P
+        return f, P
+
+    def spring_margin(self, u: np.ndarray) -> tuple[float, float, float]:
+        """(margin, min kept force, pressure); see the module docstring."""
+        f, P = self.self_stress(u)
+        fmin = float(np.min(f[self.kept]))
+        return fmin * P, fmin, P
+
+    def frictional_margin(self, u: np.ndarray) -> float:
+        """max t: balancing frictional forces of the kept network with
+        f_n >= t at every kept backbone contact and sum f_n = 1."""
+        alive = self.frictional_alive
+        net = self._network(u, self.kept, alive, 2)
+        try:
+            prob = balance_problem(net, frictional=True, require_connected=False)
+        except BalanceError:
+            return -1.0
+        A = prob.dense
+        k = prob.k
+        # variables [f_n (k) | f_t (k) | t]; maximise t
+        c = np.zeros(2 * k + 1)
+        c[-1] = -1.0
+        A_eq = np.zeros((A.shape[0] + 1, 2 * k + 1))
+        A_eq[:-1, :2 * k] = A
+        A_eq[-1, :k] = 1.0
+        b_eq = np.zeros(A.shape[0] + 1)
+        b_eq[-1] = 1.0
+        A_ub = np.zeros((k, 2 * k + 1))
+        A_ub[np.arange(k), np.arange(k)] = -1.0   # t - f_n <= 0
+        A_ub[:, -1] = 1.0
+        bounds = [(None, None)] * (2 * k) + [(-1.0, 1.0)]
+        res = scipy.optimize.linprog(c, A_ub=A_ub, b_ub=np.zeros(k), A_eq=A_eq, b_eq=b_eq,
+                                     bounds=bounds, method="highs")
+        return float(res.x[-1]) if res.status == 0 else -1.0
+
+    # -- output ----------------------------------------------------------
+    def positions_full(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(positions (N, 2) wrapped into the cell, box): backbone from u,
+        rattlers carried affinely from the parent."""
+        X, L = self.split(u)
+        pos = self.parent.positions * (L / self.L0)
+        pos[self.disks] = X
+        box = np.array([L, L])
+        return wrap(pos, box), box
+
+    def kept_network(self, u: np.ndarray) -> ContactNetwork:
+        """The frictional contact network of a branch point, in global
+        indexing: the kept contacts (exactly at r = s, so not detectable by
+        r < s), alive = non-rattlers of the kept network (min_contacts = 2,
+        parent rattlers dead)."""
+        pos, box = self.positions_full(u)
+        r = self.bars(u)[self.kept]
+        pairs = self.disks[self.pairs[self.kept]]
+        shifts = np.rint((r - minimum_image(pos[pairs[:, 1]] - pos[pairs[:, 0]], box)) / box[0]).astype(np.int64)
+        alive = np.zeros(self.parent.n, dtype=bool)
+        alive[self.disks[self.frictional_alive]] = True
+        return ContactNetwork(pos, self.parent.diameters, box, pairs, shifts, r,
+                              np.hypot(r[:, 0], r[:, 1]), alive, 2)
+
+    def invariants(self, u: np.ndarray, alive: np.ndarray) -> tuple[float, np.ndarray]:
+        """(q2, sorted distance-matrix spectrum) over the alive disks."""
+        pos, box = self.positions_full(u)
+        dm = distance_matrix(pos, box, np.flatnonzero(alive))
+        return q2_invariant(dm), spectrum(dm)
