@@ -113,3 +113,12 @@ def test_dask_executor_gives_the_serial_packings(write_yaml, tmp_path):
     rs = serial.packings(serial.find_experiment("small").id)
     rd = dask.packings(dask.find_experiment("small").id)
     assert [r.positions for r in rs] == [r.positions for r in rd]
+
+
+def test_queries_as_dataframes(write_yaml, db_url):
+    pytest.importorskip("pandas")
+    store = Store(db_url)
+    run_experiment(load(write_yaml(SMALL)), store, progress=False)
+    df = store.dataframe("SELECT n, saddle_order, z FROM packings")
+    assert list(df.columns) == ["n", "saddle_order", "z"] and len(df) == 24
+    assert (df["saddle_order"] == 0).all()
