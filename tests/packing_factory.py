@@ -70,13 +70,42 @@ def relax(pos, diam, box, gtol=1e-14, max_rounds=20):
     return np.mod(pos, box), energy
 
 
+def prerelax(pos, diam, box, gtol=1e-9, skin=2.0, round_iterations=50, max_rounds=2000):
+    """Bring a random start close to its energy minimum with short L-BFGS
+    rounds (a wide neighbour list, skin 2, rebuilt every ``round_iterations``
+    iterations), until a round stops early having moved no disk by more
+    than 0.15.
+
+    :func:`relax` alone, from random positions of many disks, lets disks pass
+    through neighbours missing from its stale list during its first long
+    round, and can end with an unjammed state of zero listed energy (seen at
+    N = 1024, phi = 0.86).  Returns positions; :func:`relax` finishes."""
+    pos = np.array(pos, dtype=np.float64)
+    for _ in range(max_rounds):
+        pairs = _neighbour_pairs(pos, diam, box, skin)
+        start = pos.copy()
+        res = scipy.optimize.minimize(
+            _energy_and_gradient, pos.ravel(), args=(pairs, diam, box), jac=True,
+            method="L-BFGS-B", options=dict(maxiter=round_iterations, maxcor=20, gtol=gtol, ftol=0.0))
+        pos = res.x.reshape(-1, 2)
+        moved = np.max(np.hypot(*minimum_image(pos - start, box).T))
+        if moved < 0.15 and res.nit < round_iterations:
+            break
+    return np.mod(pos, box)
+
+
 def random_packing(n, phi, seed):
     """Relaxed random bidisperse packing at fixed ``phi`` (overcompressed
-    above phi_J ~ 0.84, so jammed with more contacts than isostatic)."""
+    above phi_J ~ 0.84, so jammed with more contacts than isostatic).
+    Above N = 128 the start is pre-relaxed (:func:`prerelax`); N <= 128
+    keeps the original path, so the test networks do not change."""
     rng = np.random.default_rng(seed)
     diam = bidisperse_diameters(n)
     box = box_for_fraction(diam, phi)
-    pos, energy = relax(rng.uniform(0.0, 1.0, (n, 2)) * box, diam, box)
+    start = rng.uniform(0.0, 1.0, (n, 2)) * box
+    if n > 128:
+        start = prerelax(start, diam, box)
+    pos, energy = relax(start, diam, box)
     return Packing(pos, diam, box, energy=energy)
 
 

@@ -144,6 +144,35 @@ def test_monte_carlo_never_below_lp(networks30):
         assert checked(r, net, tol=1e-10) >= exact * (1 - 1e-9) - 1e-12
 
 
+# measured relative errors (mu_mc - mu_lp) / mu_lp at 4 restarts x 25000 moves, seed 0
+# (benchmarks/tradeoff_mu_min.py): m = 1: 0.984, m = 2: 0.214, m = 4: 0.0223; the bounds
+# below are those numbers rounded up, so a regression of the search fails the test
+MC_BOUND = {1: 1.0, 2: 0.25, 4: 0.03}
+
+
+@pytest.mark.parametrize("m", [1, 2, 4])
+def test_monte_carlo_error_at_the_largest_budget(networks30, m):
+    net = networks30[m]
+    exact = LP().mu_min(net).mu_min
+    r = MC({"n_moves": 25000, "restarts": 4}).mu_min(net)
+    mu = checked(r, net, tol=1e-10)
+    assert mu >= exact * (1 - 1e-9) - 1e-12          # a certificate: never below lp
+    assert (mu - exact) / exact <= MC_BOUND[m]
+
+
+def test_monte_carlo_unloading_moves_reach_the_optimum(networks30):
+    # m = 4: the optimum leaves 9 contacts unloaded (two of them a pair whose ratio is
+    # fixed by geometry); unloading moves reach lp to 1e-6 relative (measured 8.0e-7),
+    # without them (unload_below = 0) the search stops at +94 %
+    net = networks30[4]
+    exact = LP().mu_min(net).mu_min
+    on = MC({"n_moves": 100000}).mu_min(net)
+    off = MC({"n_moves": 100000, "unload_below": 0.0}).mu_min(net)
+    assert on.info["unloaded_moves"] > 0 and off.info["unloaded_moves"] == 0
+    assert checked(on, net, tol=1e-10) == pytest.approx(exact, rel=1e-5)
+    assert checked(off, net, tol=1e-10) > 1.5 * exact
+
+
 def test_monte_carlo_is_deterministic_and_honours_its_parameters(networks30):
     net = networks30[2]
     a = MC({"n_moves": 2000, "seed": 3}).mu_min(net)

@@ -1,106 +1,357 @@
 """StabilityEstimator ``monte_carlo``: random search in the null space of
 the force/torque balance matrix, the paper's method (after Shaebani, Unger
-and Kertesz 2007).
+and Kertesz 2007), with a search that converges.
 
-Every balanced force set with mean normal force 1 is ``f = f0 + B y``: ``f0``
-is the balanced set closest (least squares) to uniform normal forces with
-no friction, and the columns of ``B`` are an orthonormal basis of the null
-space of ``[A ; sum f_n]`` (balance plus normalisation), so every move keeps
-balance and the normalisation exactly (up to round-off).
+State.  Every balanced force set with mean normal force 1 is ``f = f0 + B y``:
+``f0`` is the balanced set closest (least squares) to uniform normal forces
+without friction, and the rows of ``B^T`` are an orthonormal basis of the null
+space of ``[A ; sum f_n]`` (balance plus normalisation).  Every move adds a
+multiple of a null-space vector, so balance and the normalisation hold
+exactly up to round-off (the final forces are projected back once).
 
-A move adds ``B z`` with ``z`` Gaussian of norm ~ the current step size
-(an isotropic random direction in the null space: single basis directions
-stall at the kinks of the max-ratio landscape, where two contacts tie);
-it is accepted when the cost does not increase.  The cost is lexicographic: first the largest violation
-``max(0, -min f_n)`` of ``f_n >= 0`` (so a start outside the cone walks into
-it), then ``max |f_t| / f_n``.  The step size decays geometrically from
-``step_start`` to ``step_end`` over the ``n_moves`` of each restart;
-restart r > 0 starts from the best state so far plus a random null-space
-kick of size ``step_start``.  The hot loop is a numba kernel; a seed fixes
-every random number.
+Why the plain greedy search stalled: optima that leave contacts unloaded
+(at N = 30, m = 4: 9 of 53, two of them a pair whose |f_t|/f_n is fixed by
+geometry whenever loaded).  A random move never makes a force exactly zero,
+so the max ratio could not fall below that pair's.
 
-The answer is the largest |f_t|/f_n of the best forces actually found,
-recomputed from the returned forces (never below the true optimum up to
-the round-off of the balance); inf when no state with all f_n > 0 was met.
-Status is "approximate" (a search, not a proof), or "infeasible" when the
-balance equations with the normalisation have no solution at all.
+The search.
+* Unloading moves: after an accepted move, the weakest contact with |f_n|
+  and |f_t| below ``unload_below`` (forces of mean 1) is proposed at exactly
+  zero (the smallest null-space change that does it); if accepted, the
+  basis is rotated (a Householder reflection per column) so that it stays
+  zero.  Restarts return to the full basis from the best forces so far.
+* Acceptance: moves that do not increase (ties accepted) the log-sum-exp of
+  the cone violations ``v_c = |f_t| cos phi - f_n sin phi`` (``surrogate =
+  "lse"``; ``"max"``: their plain max), at ``phi = (1 - gap) x`` the best
+  angle so far (a Dinkelbach target; pi/2 before any state with all f_n > 0,
+  which then raises min f_n).  ``v`` is continuous where a contact unloads.
+  The sharpness rises from ``sharpness_start`` to ``sharpness_end`` (per unit
+  force) and the gap falls from ``target_gap_start`` to ``target_gap_end``,
+  geometrically over each restart in 256 stages.
+* Moves: along one null-space basis vector (O(contacts) per move) with its
+  own step size (x ``expand`` on acceptance, x ``expand**-1/4`` on rejection,
+  never below ``step_min``), or with probability ``path_fraction`` along the
+  evolution path (exponential average of accepted displacements, weight
+  ``path_memory``) with its own step size.
+* Every trial's true max angle over loaded contacts (above ``zero_force``
+  x max f_n) is checked and the best trial kept.  Its round-off is removed by
+  one sparse LSQR with unloaded contacts held at zero; the answer is the
+  largest |f_t|/f_n of the returned forces, recomputed by
+  :func:`framework.balance.check_certificate` (an upper bound).
+  ``mu_min = inf`` when no state with all ``f_n >= 0`` was found.
+
+The hot loop is a numba kernel (``cache=True``); a seed fixes every random
+number.  Status is "approximate" (a search, not a proof), or "infeasible"
+when the balance equations with the normalisation have no solution.
+
+Null space.  Dense: ``[A ; sum f_n]^T`` by a pivoted QR (rank from the
+diagonal of R, tolerance ``max(shape) eps |R_00|``), about 3-5x faster than
+the SVD; at N = 1024 (a 3000 x 4000 matrix) it takes tens of seconds once per
+packing on one core (see docs/stability.md).  ``max_unknowns`` refuses
+larger problems with a clear error instead of an hour-long factorisation.
 """
 from __future__ import annotations
 
 import math
 import time
+from typing import Literal
 
 import numba
 import numpy as np
 import scipy.linalg
+import scipy.sparse
+import scipy.sparse.linalg
 from pydantic import Field
 
-from framework.balance import balance_problem, check_certificate, null_space_basis
+from framework.balance import balance_problem, check_certificate
 from framework.interfaces import MuMinResult, Params, StabilityEstimator
 from framework.packing import ContactNetwork
 from framework.plugins import hookimpl
+from plugins.stability.lp import clean_forces
+
+N_STAGES = 256
 
 
 @numba.njit(cache=True)
-def _cost(f, k):
-    """(violation of f_n >= 0, max |f_t| / f_n); ratio inf when violated."""
-    viol = 0.0
-    ratio = 0.0
+def _eval(f, direction, s, k, cphi, sphi, beta, use_lse, zero_force, trial):
+    """Forces ``f + s direction`` (written to ``trial``).
+
+    Returns (surrogate, max angle over loaded contacts): the surrogate is the
+    log-sum-exp (or the max) of the cone violations
+    ``v_c = |f_t| cos phi - f_n sin phi``; contacts with |f_n| and |f_t| below
+    ``zero_force * max f_n`` are unloaded and have no angle; the angle is pi
+    when no f_n is positive."""
+    fmax = 0.0
     for c in range(k):
-        fn = f[c]
-        if fn <= 0.0:
-            viol = max(viol, -fn)
-            if fn < 0.0 or f[k + c] != 0.0:
-                ratio = np.inf
-        else:
-            r = abs(f[k + c]) / fn
-            if r > ratio:
-                ratio = r
-    return viol, ratio
+        fn = f[c] + s * direction[c]
+        trial[c] = fn
+        trial[k + c] = f[k + c] + s * direction[k + c]
+        if fn > fmax:
+            fmax = fn
+    thr = zero_force * fmax
+    m = -np.inf
+    acc = 0.0
+    th_max = 0.0 if fmax > 0.0 else math.pi
+    for c in range(k):
+        fn = trial[c]
+        ft = abs(trial[k + c])
+        v = ft * cphi - fn * sphi
+        if use_lse:
+            if v > m:
+                acc = acc * math.exp(beta * (m - v)) + 1.0
+                m = v
+            else:
+                acc += math.exp(beta * (v - m))
+        elif v > m:
+            m = v
+        if abs(fn) > thr or ft > thr:
+            th = math.atan2(ft, fn)
+            if th > th_max:
+                th_max = th
+    if use_lse:
+        return m + math.log(acc) / beta, th_max
+    return m, th_max
 
 
 @numba.njit(cache=True)
-def mc_search(f0, basis, n_moves, step_start, step_end, restarts, seed):
-    """Null-space random search; returns (best forces, accepted moves)."""
+def _householder_drop(bt, d_act, col):
+    """Rotate the first ``d_act`` rows of ``bt`` so that only row ``d_act - 1``
+    has a non-zero entry in column ``col``; returns that row's entry."""
+    n = bt.shape[1]
+    norm2 = 0.0
+    for i in range(d_act):
+        norm2 += bt[i, col] ** 2
+    norm = math.sqrt(norm2)
+    last = d_act - 1
+    alpha = -norm if bt[last, col] >= 0.0 else norm
+    w = np.empty(d_act)
+    for i in range(d_act):
+        w[i] = bt[i, col]
+    w[last] -= alpha
+    ww = 0.0
+    for i in range(d_act):
+        ww += w[i] * w[i]
+    if ww == 0.0:
+        return bt[last, col]
+    for q in range(n):
+        t = 0.0
+        for i in range(d_act):
+            t += w[i] * bt[i, q]
+        t *= 2.0 / ww
+        for i in range(d_act):
+            bt[i, q] -= t * w[i]
+    return bt[last, col]
+
+
+@numba.njit(cache=True)
+def _opening_shift(bt, d_act, f, c, k, shift):
+    """Smallest null-space change that makes contact c's forces exactly zero
+    (written to ``shift``); False when the contact cannot be unloaded."""
+    g11 = g12 = g22 = 0.0
+    for i in range(d_act):
+        a, b = bt[i, c], bt[i, k + c]
+        g11 += a * a
+        g12 += a * b
+        g22 += b * b
+    r1, r2 = f[c], f[k + c]
+    det = g11 * g22 - g12 * g12
+    if det > 1e-12 * max(g11 * g22, 1e-300):
+        z1 = (g22 * r1 - g12 * r2) / det
+        z2 = (g11 * r2 - g12 * r1) / det
+    elif g11 > 1e-24 and abs(r2 * g11 - r1 * g12) <= 1e-12 * (abs(r1) + abs(r2)) * g11:
+        z1, z2 = r1 / g11, 0.0          # f_t follows f_n along the only direction
+    elif g22 > 1e-24 and abs(r1 * g22 - r2 * g12) <= 1e-12 * (abs(r1) + abs(r2)) * g22:
+        z1, z2 = 0.0, r2 / g22
+    else:
+        return False
+    shift[:] = 0.0
+    for i in range(d_act):
+        coef = z1 * bt[i, c] + z2 * bt[i, k + c]
+        if coef != 0.0:
+            for q in range(bt.shape[1]):
+                shift[q] -= coef * bt[i, q]
+    shift[c] = -f[c]
+    shift[k + c] = -f[k + c]
+    return True
+
+
+@numba.njit(cache=True)
+def mc_search(f0, bt_full, n_moves, restarts, seed, step_start, step_min, expand,
+              sharpness_start, sharpness_end, use_lse, path_fraction, path_memory, zero_force,
+              open_below, gap_start, gap_end):
+    """Null-space random search.
+
+    ``bt_full``: (d, n) null-space basis rows.  Returns (best forces, best
+    max angle, accepted moves, moves with a new best, contacts unloaded)."""
     np.random.seed(seed)
-    n, d = basis.shape
+    d, n = bt_full.shape
     k = n // 2
-    best = f0.copy()
-    best_v, best_r = _cost(best, k)
-    accepted = 0
-    if d == 0:
-        return best, accepted
-    decay = (step_end / step_start) ** (1.0 / max(n_moves - 1, 1))
+    zero = np.zeros(n)
     trial = np.empty(n)
-    z = np.empty(d)
-    scale = 1.0 / math.sqrt(d)
+    shift = np.empty(n)
+    cur = f0.copy()
+    best = f0.copy()
+    _, best_th = _eval(f0, zero, 0.0, k, 0.0, 1.0, 1.0, False, zero_force, trial)
+    accepted = 0
+    improved = 0
+    n_opened = 0
+    if d == 0:
+        return best, best_th, accepted, improved, n_opened
+    bt = bt_full.copy()
+    shrink = expand ** -0.25
+    sigma = np.empty(d)
+    path = np.zeros(n)
+    last_try = np.empty(k)
+    opened = np.zeros(k, dtype=np.bool_)
+    stage_len = max(1, n_moves // N_STAGES)
+    n_stage = max(1, (n_moves + stage_len - 1) // stage_len)
+    ratio = sharpness_end / sharpness_start
+    gap_ratio = gap_end / gap_start
+    gap = gap_start
     for rst in range(restarts):
-        cur = best.copy()
         if rst > 0:
-            for j in range(d):
-                kick = step_start * np.random.standard_normal()
-                for i in range(n):
-                    cur[i] += kick * basis[i, j]
-        cur_v, cur_r = _cost(cur, k)
-        step = step_start
-        for _ in range(n_moves):
-            for j in range(d):
-                z[j] = step * np.random.standard_normal() * scale
-            for i in range(n):
-                acc = cur[i]
-                for j in range(d):
-                    acc += basis[i, j] * z[j]
-                trial[i] = acc
-            v, r = _cost(trial, k)
-            if v < cur_v or (v == 0.0 and cur_v == 0.0 and r <= cur_r):
-                cur[:] = trial
-                cur_v, cur_r = v, r
+            cur[:] = best
+        bt[:, :] = bt_full
+        d_act = d
+        opened[:] = False
+        last_try[:] = np.inf
+        for j in range(d):
+            sigma[j] = step_start
+        sigma_path = step_start
+        path[:] = 0.0
+        path_norm = 0.0
+        beta = sharpness_start
+        gap = gap_start
+        # the cone is that of the best forces so far (Dinkelbach): any state with all
+        # violations < 0 beats them; before a positive state, phi = pi/2 (raise min f_n)
+        phi = min(best_th, 0.5 * math.pi) * (1.0 - gap)
+        cphi, sphi = math.cos(phi), math.sin(phi)
+        s_cur, _ = _eval(cur, zero, 0.0, k, cphi, sphi, beta, use_lse, zero_force, trial)
+        for i in range(n_moves):
+            if i % stage_len == 0 and i > 0:
+                x = (i // stage_len) / max(n_stage - 1, 1)
+                beta = sharpness_start * ratio ** x
+                gap = gap_start * gap_ratio ** x
+                phi = min(best_th, 0.5 * math.pi) * (1.0 - gap)
+                cphi, sphi = math.cos(phi), math.sin(phi)
+                s_cur, _ = _eval(cur, zero, 0.0, k, cphi, sphi, beta, use_lse, zero_force, trial)
+            if d_act == 0:
+                break
+            along_path = path_norm > 0.0 and np.random.random() < path_fraction
+            if along_path:
+                direction = path
+                s = sigma_path * np.random.standard_normal() / path_norm
+            else:
+                j = np.random.randint(d_act)
+                direction = bt[j]
+                s = sigma[j] * np.random.standard_normal()
+            s_new, th = _eval(cur, direction, s, k, cphi, sphi, beta, use_lse, zero_force, trial)
+            moved = s_new <= s_cur
+            if moved:
+                # accepted (ties too); path: exponential average of displacements
+                norm2 = 0.0
+                for q in range(n):
+                    step_q = trial[q] - cur[q]
+                    path[q] = (1.0 - path_memory) * path[q] + path_memory * step_q
+                    norm2 += path[q] * path[q]
+                    cur[q] = trial[q]
+                path_norm = math.sqrt(norm2)
+                s_cur = s_new
                 accepted += 1
-            step *= decay
-        if cur_v < best_v or (cur_v == 0.0 and best_v == 0.0 and cur_r < best_r):
-            best[:] = cur
-            best_v, best_r = cur_v, cur_r
-    return best, accepted
+                if along_path:
+                    sigma_path *= expand
+                else:
+                    sigma[j] *= expand
+            elif along_path:
+                sigma_path = max(sigma_path * shrink, step_min)
+            else:
+                sigma[j] = max(sigma[j] * shrink, step_min)
+            if th < best_th:
+                best[:] = trial
+                best_th = th
+                improved += 1
+                phi = min(best_th, 0.5 * math.pi) * (1.0 - gap)
+                cphi, sphi = math.cos(phi), math.sin(phi)
+                s_cur, _ = _eval(cur, zero, 0.0, k, cphi, sphi, beta, use_lse, zero_force, trial)
+            if not moved or open_below <= 0.0:
+                continue
+            # unloading move: the weakest contact, if nearly unloaded, is set exactly to
+            # zero and the null space restricted to keep it there (accepted like a move)
+            c_min = -1
+            mag_min = open_below
+            for c in range(k):
+                if not opened[c]:
+                    mag = max(abs(cur[c]), abs(cur[k + c]))
+                    if mag < mag_min and mag < 0.5 * last_try[c]:
+                        mag_min, c_min = mag, c
+            if c_min < 0:
+                continue
+            c = c_min
+            last_try[c] = mag_min
+            if not _opening_shift(bt, d_act, cur, c, k, shift):
+                continue
+            s_new, th = _eval(cur, shift, 1.0, k, cphi, sphi, beta, use_lse, zero_force, trial)
+            if s_new > s_cur:
+                continue
+            cur[:] = trial
+            cur[c] = 0.0
+            cur[k + c] = 0.0
+            s_cur = s_new
+            opened[c] = True
+            n_opened += 1
+            for col in (c, k + c):
+                if d_act == 0:
+                    break
+                nrm = 0.0
+                for r in range(d_act):
+                    nrm += bt[r, col] ** 2
+                if nrm > 1e-24:
+                    _householder_drop(bt, d_act, col)
+                    d_act -= 1
+            path[:] = 0.0
+            path_norm = 0.0
+            if th < best_th:
+                best[:] = cur
+                best_th = th
+                improved += 1
+                phi = min(best_th, 0.5 * math.pi) * (1.0 - gap)
+                cphi, sphi = math.cos(phi), math.sin(phi)
+                s_cur, _ = _eval(cur, zero, 0.0, k, cphi, sphi, beta, use_lse, zero_force, trial)
+    return best, best_th, accepted, improved, n_opened
+
+
+def null_space_qr(aug: np.ndarray) -> np.ndarray:
+    """Orthonormal null-space basis (as rows) of a dense matrix by pivoted QR
+    of its transpose; diagonal entries of R below ``max(shape) eps |R_00|``
+    count as zero."""
+    q, r, _ = scipy.linalg.qr(aug.T, mode="full", pivoting=True)
+    diag = np.abs(np.diag(r))
+    tol = max(aug.shape) * np.finfo(np.float64).eps * (diag[0] if diag.size else 0.0)
+    rank = int(np.sum(diag > tol))
+    return np.ascontiguousarray(q[:, rank:].T)
+
+
+def _rebalance(prob, f: np.ndarray, zero_force: float) -> np.ndarray:
+    """Remove the round-off the search accumulated (moves, unloading rotations):
+    the smallest change of the loaded contacts' forces (sparse LSQR) that
+    restores ``A f = 0`` and ``sum f_n = k``, with unloaded contacts held at zero."""
+    k = prob.k
+    f = f.copy()
+    fn, ft = f[:k], f[k:]
+    off = np.maximum(np.abs(fn), np.abs(ft)) <= zero_force * max(float(np.max(fn)), 0.0)
+    f[:k][off] = 0.0
+    f[k:][off] = 0.0
+    keep = np.flatnonzero(~np.concatenate([off, off]))
+    aug = scipy.sparse.vstack([prob.matrix, scipy.sparse.csr_matrix(
+        np.concatenate([np.ones(k), np.zeros(k)])[None, :])]).tocsc()
+    rhs = np.zeros(aug.shape[0])
+    rhs[-1] = float(k)
+    sub = aug[:, keep]
+    res = rhs - aug @ f
+    if np.max(np.abs(res)) > 0.0:
+        dx = scipy.sparse.linalg.lsqr(sub, res, atol=1e-15, btol=1e-15, iter_lim=10 * sub.shape[1])[0]
+        f[keep] += dx
+    return f
 
 
 class MonteCarloEstimator(StabilityEstimator):
@@ -110,40 +361,72 @@ class MonteCarloEstimator(StabilityEstimator):
 
     class Params(Params):
         n_moves: int = Field(20000, ge=1, le=100_000_000, description="moves per restart")
-        step_start: float = Field(0.3, gt=0.0, le=10.0,
-                                  description="initial move size (forces of mean 1)")
-        step_end: float = Field(1e-6, gt=0.0, le=10.0, description="final move size of each restart")
-        restarts: int = Field(1, ge=1, le=1000, description="independent search restarts")
+        restarts: int = Field(1, ge=1, le=1000,
+                              description="restarts from the best forces, step sizes and sharpness reset")
         seed: int = Field(0, ge=0, le=2**32 - 1, description="random seed (fixes the result)")
+        step_start: float = Field(0.3, gt=0.0, le=10.0,
+                                  description="initial step size of every direction (forces of mean 1)")
+        step_min: float = Field(1e-12, gt=0.0, le=1.0, description="floor of the adapted step sizes")
+        expand: float = Field(1.5, gt=1.0, le=10.0,
+                              description="step factor on acceptance (expand**-0.25 on rejection)")
+        surrogate: Literal["lse", "max"] = Field(
+            "lse", description="accept on the log-sum-exp of the contact angles, or on their max")
+        sharpness_start: float = Field(100.0, gt=0.0, le=1e14,
+                                       description="initial log-sum-exp sharpness (per unit force)")
+        sharpness_end: float = Field(1e7, gt=0.0, le=1e14, description="final log-sum-exp sharpness (per unit force)")
+        path_fraction: float = Field(0.3, ge=0.0, le=1.0, description="share of moves along the evolution path")
+        path_memory: float = Field(0.1, gt=0.0, le=1.0,
+                                   description="weight of the newest accepted step in the evolution path")
+        zero_force: float = Field(1e-9, ge=0.0, le=1e-6,
+                                  description="contacts below this fraction of max f_n count as unloaded "
+                                              "(zeroed in the certificate, as lp does)")
+        unload_below: float = Field(0.1, ge=0.0, le=1.0,
+                                    description="unloading moves: a contact whose |f_n| and |f_t| fall below "
+                                                "this (forces of mean 1) is tried at exactly zero; 0 disables")
+        target_gap_start: float = Field(0.3, gt=0.0, lt=1.0,
+                                        description="the surrogate's cone angle is (1 - gap) x the best angle "
+                                                    "so far; gap at the start of each restart")
+        target_gap_end: float = Field(1e-6, gt=0.0, lt=1.0, description="gap at the end of each restart")
+        max_unknowns: int = Field(20000, ge=2, le=10**6,
+                                  description="refuse larger problems (dense null space, memory 8 n^2 bytes)")
 
     def mu_min(self, network: ContactNetwork) -> MuMinResult:
         t0 = time.perf_counter()
         p = self.params
         prob = balance_problem(network, frictional=True)
         k = prob.k
+        if 2 * k > p.max_unknowns:
+            raise ValueError(f"monte_carlo: {2 * k} unknowns exceed max_unknowns = {p.max_unknowns} "
+                             "(the null-space basis is dense)")
         a = prob.dense
         norm = np.concatenate([np.ones(k), np.zeros(k)])[None, :]
         aug = np.vstack([a, norm])
         rhs = np.zeros(aug.shape[0])
         rhs[-1] = float(k)
-        # balanced forces nearest uniform normal forces without friction
         target = norm[0].copy()
-        basis = null_space_basis(aug)
         f0 = target + scipy.linalg.lstsq(aug, rhs - aug @ target)[0]  # minimum-norm correction
         n_all = len(network.pairs)
         if np.max(np.abs(aug @ f0 - rhs)) > 1e-8 * k:
             return MuMinResult(math.inf, np.zeros(n_all), np.zeros(n_all), "infeasible",
                                time.perf_counter() - t0, math.nan,
                                {"reason": "no balanced forces with sum f_n > 0 exist"})
-        best, accepted = mc_search(f0, np.ascontiguousarray(basis), p.n_moves, p.step_start,
-                                   p.step_end, p.restarts, p.seed)
+        bt = null_space_qr(aug)
+        t_basis = time.perf_counter() - t0
+        best, best_th, accepted, improved, n_opened = mc_search(
+            f0, bt, p.n_moves, p.restarts, p.seed, p.step_start, p.step_min, p.expand,
+            p.sharpness_start, p.sharpness_end, p.surrogate == "lse", p.path_fraction, p.path_memory,
+            p.zero_force, p.unload_below, p.target_gap_start, p.target_gap_end)
+        best = _rebalance(prob, best, p.zero_force)
+        best = clean_forces(best, k, p.zero_force)
         fn, ft = prob.split(best)
         total = float(np.sum(fn))
         fn, ft = fn / total, ft / total
         cert = check_certificate(network, fn, ft)
-        mu = cert.max_ratio if cert.min_fn > 0.0 else math.inf
-        info = {"accepted": int(accepted), "null_dim": int(basis.shape[1]),
-                "moves": p.n_moves * p.restarts, "found_positive": bool(cert.min_fn > 0.0)}
+        found = cert.max_fn > 0.0 and cert.min_fn >= 0.0 and math.isfinite(cert.max_ratio)
+        mu = cert.max_ratio if found else math.inf
+        info = {"accepted": int(accepted), "improved": int(improved), "unloaded_moves": int(n_opened), "null_dim": int(bt.shape[0]),
+                "moves": p.n_moves * p.restarts, "found_positive": bool(found),
+                "basis_seconds": t_basis}
         return MuMinResult(mu, fn, ft, "approximate", time.perf_counter() - t0, cert.residual, info)
 
 
