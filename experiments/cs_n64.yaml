@@ -1,6 +1,6 @@
 # Frictional packings at jamming onset, N = 64 (symbols of Fig. 4b/4c of the paper):
 # Cundall-Strack disks (k_t/k_n = 2/7), FIRE with rotations, compress/decompress
-# to 1e-16 < V/N < 2e-16 (V includes the tangential springs), 300 packings per mu
+# to 1e-16 < V/N < 2e-16 (V includes the tangential springs), 100 packings per mu
 # on 13 log-spaced friction coefficients from 1e-4 to 10.
 # Run time on 2 cores (process executor, 2 workers): see docs/friction.md.
 name: cs_n64
@@ -8,7 +8,7 @@ kind: jamming_ensemble
 seed: 3064
 n: 64
 mu: [0.0001, 0.000261, 0.000681, 0.00178, 0.00464, 0.0121, 0.0316, 0.0825, 0.215, 0.562, 1.47, 3.83, 10.0]
-trials: 300
+trials: 100
 trials_per_unit: 25
 contact_law:
   name: cundall_strack
