@@ -51,6 +51,34 @@ NAMED_QUERIES = {
 }
 
 
+def observables_table(store, experiment: str):
+    """Observables pivoted: one row per parameter set, one column per observable
+    (value and, for means, its error); computed in Python so it works on any database."""
+    exp = store.find_experiment(experiment)
+    if exp is None:
+        raise LookupError(f"no stored experiment named {experiment!r}")
+    rows, names = {}, []
+    for o in store.observables(exp.id):
+        if o.observable == "P_m":
+            continue
+        params = json.loads(o.parameters)
+        key = tuple(sorted(params.items()))
+        row = rows.setdefault(key, dict(params, count=o.count))
+        row[o.observable] = o.value
+        if o.error:
+            row[f"{o.observable}_err"] = o.error
+        for k in (o.observable, f"{o.observable}_err") if o.error else (o.observable,):
+            if k not in names:
+                names.append(k)
+    keys = []
+    for r in rows.values():
+        for k in r:
+            if k not in keys and k not in names:
+                keys.append(k)
+    cols = keys + names
+    return cols, [tuple(r.get(c) for c in cols) for r in rows.values()]
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="families", description="statistics of frictional granular packings")
     p.add_argument("--db", help="SQLAlchemy URL (default: $FAMILIES_DB or sqlite:///families.db)")
@@ -68,7 +96,7 @@ def _parser() -> argparse.ArgumentParser:
     sub.add_parser("experiments", help="list experiment kinds and stored runs")
 
     q = sub.add_parser("query", help="named queries or raw SQL over the result database")
-    q.add_argument("name", nargs="?", help=f"one of: {', '.join(NAMED_QUERIES)}")
+    q.add_argument("name", nargs="?", help=f"one of: table, {', '.join(NAMED_QUERIES)}")
     q.add_argument("--experiment", "-e", help="experiment name (named queries)")
     q.add_argument("--sql", help="raw SQL instead of a named query")
     q.add_argument("--format", choices=["table", "csv"], default="table")
@@ -190,6 +218,15 @@ def cmd_experiments(args) -> int:
 def cmd_query(args) -> int:
     from framework.store import Store
 
+    if args.name == "table" and not args.sql:
+        if not args.experiment:
+            return _fail("query 'table' needs --experiment NAME")
+        try:
+            cols, rows = observables_table(Store(args.db), args.experiment)
+        except LookupError as exc:
+            return _fail(str(exc))
+        print_rows(cols, rows, args.format)
+        return 0
     if args.sql:
         statement, params = args.sql, {}
     elif args.name in NAMED_QUERIES:
@@ -197,7 +234,8 @@ def cmd_query(args) -> int:
             return _fail(f"query {args.name!r} needs --experiment NAME")
         statement, params = NAMED_QUERIES[args.name][1], {"experiment": args.experiment}
     else:
-        listing = "; ".join(f"{k}: {v[0]}" for k, v in NAMED_QUERIES.items())
+        listing = "table: observables, one row per parameter set; " + \
+            "; ".join(f"{k}: {v[0]}" for k, v in NAMED_QUERIES.items())
         return _fail(f"unknown query {args.name!r}; named queries are {listing}; or pass --sql")
     store = Store(args.db)
     try:

@@ -24,6 +24,11 @@ def test_run_query_plot_export(write_yaml, db_url, tmp_path, capsys):
     rows = list(csv.DictReader(io.StringIO(capsys.readouterr().out)))
     assert sum(int(r["found"]) for r in rows) == 24
 
+    assert run(db_url, "query", "table", "-e", "small", "--format", "csv") == 0
+    table = list(csv.DictReader(io.StringIO(capsys.readouterr().out)))
+    assert len(table) == 1 and table[0]["n"] == "6" and float(table[0]["N_s"]) >= 1
+    assert abs(float(table[0]["z_mean"]) - 11 / 3) < 0.1
+
     assert run(db_url, "query", "--sql", "SELECT COUNT(*) AS c FROM packings", "--format", "csv") == 0
     assert capsys.readouterr().out.split() == ["c", "24"]
 
