@@ -3,7 +3,9 @@
 Self-made packings (tests/packing_factory.py, nothing saved): an isostatic
 jamming-onset packing for N = 30 and 128 (an overcompressed one at
 phi = 0.86 for N = 1024), with backbone contacts deleted to order m, so that
-mu_min > 0.  The baseline is plain HiGHS bisection with cold
+mu_min > 0.  "previous default" is the lp estimator as it was before the
+edge-form backend (cone rows, warm dual simplex everywhere): the same code
+path, kept as ``backend = "highs_warm"``.  The baseline is plain HiGHS bisection with cold
 scipy.optimize.linprog solves.  Median of >= 3 repeats; numba compiled
 before timing.  Run one process on one core:
 
@@ -27,7 +29,10 @@ from plugins.stability.socp import SOCPEstimator  # noqa: E402
 
 ESTIMATORS = {
     "baseline (bisection, cold linprog)": lambda: LPEstimator({"method": "bisection", "backend": "linprog"}),
-    "lp newton (warm HiGHS)": lambda: LPEstimator(),
+    "lp newton (default: auto backend)": lambda: LPEstimator(),
+    "lp newton, cone rows (previous default)": lambda: LPEstimator({"backend": "highs_warm",
+                                                                    "ipm_min_contacts": 10 ** 9}),
+    "lp newton, edge form + IPM far jumps": lambda: LPEstimator({"backend": "highs_edge", "ipm_min_contacts": 0}),
     "lp bisection (warm HiGHS)": lambda: LPEstimator({"method": "bisection"}),
     "socp (clarabel)": lambda: SOCPEstimator(),
     "monte_carlo 20000 moves": lambda: MonteCarloEstimator({"n_moves": 20000}),

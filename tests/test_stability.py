@@ -52,7 +52,7 @@ def test_registry_finds_the_three_estimators():
 
 
 @pytest.mark.parametrize("method", ["newton", "bisection"])
-@pytest.mark.parametrize("backend", ["highs_warm", "linprog"])
+@pytest.mark.parametrize("backend", ["highs_warm", "highs_edge", "linprog"])
 @pytest.mark.parametrize("deg", [5.0, 20.0, 30.0, 45.0, 50.0])
 def test_lp_two_disk_closed_form(deg, method, backend):
     # each disk is a two-force member: mu_min = tan(a) exactly; 1e-8 = rtol + LP tolerance
@@ -91,9 +91,37 @@ def test_lp_methods_and_backends_agree(networks30):
     # newton vs bisection vs cold linprog: all exact to rtol 1e-9 + LP tolerance -> 1e-7 rel
     for net in networks30.values():
         ref = LP({"method": "bisection", "backend": "linprog"}).mu_min(net).mu_min
-        for params in ({}, {"backend": "linprog"}, {"method": "bisection"}):
+        for params in ({}, {"backend": "linprog"}, {"method": "bisection"}, {"backend": "highs_edge"},
+                       {"backend": "highs_edge", "ipm_min_contacts": 0},
+                       {"backend": "highs_warm", "ipm_min_contacts": 0}):
             r = LP(params).mu_min(net)
             assert checked(r, net) == pytest.approx(ref, rel=1e-7, abs=1e-10)
+
+
+def test_edge_cone_model_matches_cone_rows_and_its_slope(networks30):
+    # the edge form of the cone has the same zero set as the cone-row LP, and its
+    # envelope-theorem slope -D matches a finite difference of its value
+    from framework.balance import balance_problem
+    from plugins.stability.cone_lp import EdgeConeModel, WarmConeModel
+    net = networks30[2]
+    prob = balance_problem(net)
+    phi_star = math.atan(LP().mu_min(net).mu_min)
+    edge, rows = EdgeConeModel(prob, 1e-10), WarmConeModel(prob, 1e-10)
+    for phi in (0.3 * phi_star, 0.9 * phi_star):
+        for ipm in (False, True):
+            a, b = edge.solve(phi, ipm=ipm), edge.solve(phi + 1e-7)
+            assert a.value > 1e-6 and rows.solve(phi).value > 1e-6   # both infeasible below phi*
+            assert (b.value - a.value) / 1e-7 == pytest.approx(-a.descent, rel=1e-4)
+            # its forces balance with f_n >= 0
+            fn, ft = prob.split(a.forces)
+            assert check_certificate(net, fn, ft).residual <= 1e-8 and np.min(a.forces[:prob.k]) >= -1e-10
+    assert edge.n_ipm == 2
+    for phi in (1.001 * phi_star, 1.2 * phi_star):
+        s = edge.solve(phi)
+        assert s.value <= 1e-10 and rows.solve(phi).value <= 1e-10
+        fn, ft = np.maximum(s.forces[:prob.k], 0), s.forces[prob.k:]
+        loaded = fn > 1e-9 * fn.max()
+        assert np.all(np.abs(ft[loaded]) <= math.tan(phi) * fn[loaded] * (1 + 1e-6) + 1e-9)
 
 
 def _transform(packing, perm=None, shift=None, rotate=False):

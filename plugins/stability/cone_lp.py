@@ -14,7 +14,13 @@ Below the optimum angle it is positive and, by the envelope theorem,
 built from the row duals ``y`` of the cone rows at the solution; :class:`ConeSolve`
 carries ``D`` so that a root finder can take Newton steps from below.
 
-Two backends with the same interface:
+Three backends with the same interface:
+
+* :class:`EdgeConeModel` (used by the lp estimator for large networks) writes the cone by its two edges and
+  has no cone rows at all; the angle enters only the matrix columns of the
+  edge forces, which are replaced in bulk (see the class).  Far jumps of the
+  angle can be solved by HiGHS's interior point method with crossover
+  (``solve(phi, ipm=True)``), which leaves a basis for the next warm start.
 
 * :class:`WarmConeModel` keeps one HiGHS instance, changes only the 4k cone
   coefficients between angles and re-solves from the previous basis (a
@@ -185,6 +191,7 @@ class WarmConeModel:
         self._rows_plus = r + 1 + np.arange(k)
         self._rows_minus = r + 1 + k + np.arange(k)
         self.n_solves = 0
+        self.n_ipm = 0
 
     def _set_angle(self, phi: float) -> None:
         c, s = math.cos(phi), math.sin(phi)
@@ -195,11 +202,17 @@ class WarmConeModel:
             h.changeCoeff(rp, k + i, c)
             h.changeCoeff(rm, k + i, -c)
 
-    def solve(self, phi: float) -> ConeSolve | None:
+    def solve(self, phi: float, ipm: bool = False) -> ConeSolve | None:
+        """``G(phi)``; ``ipm``: interior point with crossover instead of a warm dual simplex."""
         self.n_solves += 1
         self._set_angle(phi)
         h, status_enum = self._h, self._mod.HighsModelStatus
+        if ipm:
+            self.n_ipm += 1
+            h.setOptionValue("solver", "ipm")
         h.run()
+        if ipm:
+            h.setOptionValue("solver", "choose")
         status = h.getModelStatus()
         if status == status_enum.kInfeasible:
             return None
@@ -217,8 +230,153 @@ class WarmConeModel:
         return _frictionless(self.prob, self.tol)
 
 
+class EdgeConeModel:
+    """An equivalent ``G(phi)`` with the cone written by its edges.
+
+    Per contact, ``f_n = cos(phi) (a + b)`` and ``f_t = sin(phi) (a - b) + p - q``
+    with ``a, b, p, q >= 0``: ``a`` and ``b`` are the forces along the two
+    edges of the cone of half-angle phi, ``p`` and ``q`` a tangential excess::
+
+        G(phi) = min sum_c (p_c + q_c)
+          s.t.  A f = 0,  sum (a + b) = k,  a, b, p, q >= 0.
+
+    Any f with ``f_n >= 0`` can be written so, with ``p + q`` at least
+    ``(|f_t| - tan(phi) f_n)_+`` (equality at the optimum), so ``G(phi) = 0``
+    exactly when forces exist with ``|f_t| <= tan(phi) f_n``; G is
+    non-increasing and positive below phi*.  Its slope is ``-D`` with
+    ``D = y^T (dA/dphi) x`` from the row duals ``y`` (envelope theorem,
+    checked against finite differences in the tests).
+
+    Against :class:`WarmConeModel`: ``3 N' + 1`` rows instead of
+    ``3 N' + 1 + 2k``, no dense column ``s``, and 4k columns.  The angle
+    changes the ``a`` and ``b`` columns (6 entries each); they are written
+    into the CSC value array and the model is passed again with the previous
+    basis (``getBasis`` / ``passModel`` / ``setBasis``), which costs less
+    than ``12 k`` ``changeCoeff`` calls from Python.  A model with a valid
+    basis is not presolved (HiGHS skips presolve on a warm start).
+    """
+
+    name = "highs_edge"
+
+    def __init__(self, prob: BalanceProblem, tol: float):
+        mod, highs_cls = _highs_core()
+        k = prob.k
+        self.prob, self.k, self.tol = prob, k, tol
+        a = prob.matrix.tocsc()
+        r = a.shape[0]
+        self._r = r
+        an, at = a[:, :k].tocsc(), a[:, k:].tocsc()
+        at.sort_indices()
+        # pattern of an edge column: the union of A_n,c and A_t,c (explicit zeros kept)
+        pat = (abs(an) + abs(at)).tocsc()
+        pat.sort_indices()
+        per = np.diff(pat.indptr)
+        rows = pat.indices.astype(np.int64)
+        cols = np.repeat(np.arange(k), per)
+        self._vn = np.asarray(an[rows, cols]).ravel()
+        self._vt = np.asarray(at[rows, cols]).ravel()
+        # one edge block: per column its pattern rows, then the normalisation row r
+        blk_start = np.concatenate([[0], np.cumsum(per + 1)])
+        norm_pos = blk_start[1:] - 1
+        inner = np.ones(blk_start[-1], dtype=bool)
+        inner[norm_pos] = False
+        blk_index = np.empty(blk_start[-1], dtype=np.int64)
+        blk_index[inner] = rows
+        blk_index[norm_pos] = r
+        self._inner, self._nb = inner, int(blk_start[-1])
+        t_len = np.diff(at.indptr)
+        t_start = np.concatenate([[0], np.cumsum(t_len)])
+        nb, nt = self._nb, int(at.nnz)
+        self._start = np.concatenate([blk_start[:-1], nb + blk_start[:-1], 2 * nb + t_start[:-1],
+                                      2 * nb + nt + t_start]).astype(np.int32)
+        self._index = np.concatenate([blk_index, blk_index, at.indices, at.indices]).astype(np.int32)
+        self._val = np.empty(2 * nb + 2 * nt)
+        self._val[2 * nb:2 * nb + nt] = at.data
+        self._val[2 * nb + nt:] = -at.data
+        self._val[:nb][~inner] = 1.0
+        self._val[nb:2 * nb][~inner] = 1.0
+        self._write_angle(0.0)
+        n_col, n_row = 4 * k, r + 1
+        lp = mod.HighsLp()
+        lp.num_col_, lp.num_row_ = n_col, n_row
+        lp.a_matrix_.num_col_, lp.a_matrix_.num_row_ = n_col, n_row
+        lp.a_matrix_.format_ = mod.MatrixFormat.kColwise
+        lp.a_matrix_.start_, lp.a_matrix_.index_, lp.a_matrix_.value_ = self._start, self._index, self._val
+        lp.col_cost_ = np.concatenate([np.zeros(2 * k), np.ones(2 * k)])
+        lp.col_lower_ = np.zeros(n_col)
+        lp.col_upper_ = np.full(n_col, math.inf)
+        lp.row_lower_ = np.concatenate([np.zeros(r), [float(k)]])
+        lp.row_upper_ = lp.row_lower_.copy()
+        h = highs_cls()
+        h.setOptionValue("output_flag", False)
+        h.setOptionValue("log_to_console", False)
+        h.setOptionValue("primal_feasibility_tolerance", tol)
+        h.setOptionValue("dual_feasibility_tolerance", tol)
+        h.passModel(lp)
+        self._h, self._mod, self._lp = h, mod, lp
+        self._an_t, self._at_t = an.T.tocsr(), at.T.tocsr()
+        self._phi = 0.0
+        self.n_solves = 0
+        self.n_ipm = 0
+        self.simplex_iterations = 0
+
+    def _write_angle(self, phi: float) -> None:
+        c, s = math.cos(phi), math.sin(phi)
+        nb, inner = self._nb, self._inner
+        self._val[:nb][inner] = c * self._vn + s * self._vt
+        self._val[nb:2 * nb][inner] = c * self._vn - s * self._vt
+
+    def _set_angle(self, phi: float) -> None:
+        if phi == self._phi:
+            return
+        h = self._h
+        basis = h.getBasis()
+        self._write_angle(phi)
+        self._lp.a_matrix_.value_ = self._val
+        h.passModel(self._lp)
+        if basis.valid:
+            h.setBasis(basis)
+        self._phi = phi
+
+    def solve(self, phi: float, ipm: bool = False) -> ConeSolve | None:
+        """``G(phi)``; ``ipm``: interior point with crossover instead of a warm dual simplex."""
+        self.n_solves += 1
+        self._set_angle(phi)
+        h, status_enum = self._h, self._mod.HighsModelStatus
+        if ipm:
+            self.n_ipm += 1
+            h.setOptionValue("solver", "ipm")
+        h.run()
+        if ipm:
+            h.setOptionValue("solver", "choose")
+        info = h.getInfo()
+        self.simplex_iterations += info.simplex_iteration_count
+        status = h.getModelStatus()
+        if status == status_enum.kInfeasible:
+            return None
+        if status != status_enum.kOptimal:
+            raise LPSolveError(f"HiGHS failed at phi = {phi!r}: {h.modelStatusToString(status)}")
+        sol = h.getSolution()
+        x = np.asarray(sol.col_value)
+        y = np.asarray(sol.row_dual)[:self._r]
+        k = self.k
+        a, b, p, q = x[:k], x[k:2 * k], x[2 * k:3 * k], x[3 * k:]
+        c, s = math.cos(phi), math.sin(phi)
+        d = float(-s * ((self._an_t @ y) @ (a + b)) + c * ((self._at_t @ y) @ (a - b)))
+        f = np.concatenate([c * (a + b), s * (a - b) + p - q])
+        return ConeSolve(phi, float(info.objective_function_value), f, d)
+
+    def frictionless(self) -> np.ndarray | None:
+        self.n_solves += 1
+        return _frictionless(self.prob, self.tol)
+
+
 def cone_model(prob: BalanceProblem, tol: float, backend: str):
-    """The model for ``backend`` ("highs_warm", "linprog" or "auto")."""
+    """The model for ``backend`` ("highs_edge", "highs_warm", "linprog" or "auto" =
+    highs_warm when a HiGHS binding is importable, else linprog; the estimator
+    picks highs_edge itself for large networks)."""
     if backend == "linprog" or (backend == "auto" and not warm_backend_available()):
         return LinprogConeModel(prob, tol)
+    if backend == "highs_edge":
+        return EdgeConeModel(prob, tol)
     return WarmConeModel(prob, tol)

@@ -35,6 +35,14 @@ with bisection fallback needed 24-55).
 ``bisection``: the baseline, bisection of phi on the sign of G (with ``hi``
 moved to each feasible certificate's own largest angle).
 
+Backends (:mod:`plugins.stability.cone_lp`).  ``auto`` uses the edge form
+of the cone (no cone rows; ``highs_edge``) with interior-point solves for the
+first LP and for jumps of the angle above ``ipm_jump``, on networks with at
+least ``ipm_min_contacts`` backbone contacts (at N = 1024 a far jump costs
+10k-37k dual simplex pivots warm, 0.5-1 s by IPM with crossover); smaller
+networks keep the cone-row model ``highs_warm`` with warm dual simplex,
+which is faster there (measured in docs/stability.md).
+
 Both start at phi = 0: ``G(0) <= lp_tolerance`` means normal forces alone
 balance the network, and the frictionless LP then gives mu_min = 0 with an
 exactly frictionless certificate.  If no balancing forces with f_n >= 0
@@ -96,9 +104,16 @@ class LPEstimator(StabilityEstimator):
     class Params(Params):
         method: Literal["newton", "bisection"] = Field(
             "newton", description="safeguarded Newton on G(phi) with a proven bracket, or plain bisection")
-        backend: Literal["auto", "highs_warm", "linprog"] = Field(
-            "auto", description="warm-started HiGHS instance, or cold scipy.optimize.linprog per LP; "
-                                "auto = highs_warm when a HiGHS binding is importable")
+        backend: Literal["auto", "highs_edge", "highs_warm", "linprog"] = Field(
+            "auto", description="warm-started HiGHS instance with the cone by its edges (highs_edge) or by "
+                                "cone rows (highs_warm, the former default), or cold scipy.optimize.linprog "
+                                "per LP; auto = highs_edge for networks with at least ipm_min_contacts backbone "
+                                "contacts, else highs_warm (linprog without a HiGHS binding)")
+        ipm_min_contacts: int = Field(
+            1000, ge=0, description="highs_edge: networks with at least this many backbone contacts solve "
+                                    "the first LP, and any LP whose angle is more than ipm_jump from the last "
+                                    "one, by interior point with crossover instead of warm dual simplex")
+        ipm_jump: float = Field(0.01, ge=0.0, description="angle jump (radians) above which an LP counts as far")
         rtol: float = Field(1e-8, ge=1e-13, le=0.1, description="relative tolerance on mu_min")
         atol: float = Field(1e-12, ge=0.0, le=1e-3, description="absolute tolerance on mu_min")
         lp_tolerance: float = Field(1e-10, ge=1e-12, le=1e-6,
@@ -110,9 +125,13 @@ class LPEstimator(StabilityEstimator):
     def mu_min(self, network: ContactNetwork) -> MuMinResult:
         t0 = time.perf_counter()
         prob = balance_problem(network, frictional=True)
-        model = cone_model(prob, self.params.lp_tolerance, self.params.backend)
+        backend = self.params.backend
+        if backend == "auto" and prob.k >= self.params.ipm_min_contacts:
+            backend = "highs_edge"
+        model = cone_model(prob, self.params.lp_tolerance, backend)
         status, f, lo, info = self._solve(model)
         info = {**info, "lp_solves": model.n_solves, "backend": model.name,
+                "ipm_solves": getattr(model, "n_ipm", 0),
                 "mu_lower": math.tan(lo) if lo < HALF_PI else math.inf}
         n_all = len(network.pairs)
         if f is None:
@@ -179,7 +198,15 @@ class LPEstimator(StabilityEstimator):
         """Returns ``(status, forces or None, proven lower angle, info)``."""
         p = self.params
         k, tol = model.k, p.lp_tolerance
-        first = model.solve(0.0)
+        big = getattr(model, "n_ipm", None) is not None and k >= p.ipm_min_contacts
+        last_phi = [None]
+
+        def solve(phi):
+            far = big and (last_phi[0] is None or abs(phi - last_phi[0]) > p.ipm_jump)
+            last_phi[0] = phi
+            return model.solve(phi, ipm=True) if far else model.solve(phi)
+
+        first = solve(0.0)
         if first is None:
             return "infeasible", None, HALF_PI, {"reason": "no balancing forces with f_n >= 0 exist"}
         if first.value <= tol:
@@ -229,7 +256,7 @@ class LPEstimator(StabilityEstimator):
             else:
                 n_model += 1
             bisect_next = False
-            sol = model.solve(trial)
+            sol = solve(trial)
             if sol is None:
                 raise RuntimeError("HiGHS reported no balancing forces after a feasible solve")
             if sol.value <= tol:
