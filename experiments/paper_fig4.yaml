@@ -29,4 +29,14 @@ stages:
       - {experiment: cs_n30, n: 30}
       - {experiment: cs_n64, n: 64}
       - {experiment: cs_n128, n: 128}
+    z_measure: backbone        # <z> = 2 N_c / N' over non-rattlers, as the paper plots it
     figures: [fig4b, fig4c]
+  - name: fig4_z_prediction_from_m
+    kind: z_prediction
+    fits: [fit_n30_exponential, fit_n30_unity]
+    ensembles:
+      - {experiment: cs_n30, n: 30}
+      - {experiment: cs_n64, n: 64}
+      - {experiment: cs_n128, n: 128}
+    z_measure: from_m          # 2 (2N - 1 - <m>) / N: the model's formula on the measured m
+    figures: [fig4c]

@@ -9,9 +9,12 @@ parameters as observables.
 parameter, and compares with the stored ensembles at those N. The measured
 value compared is, by ``z_measure``:
 
-* ``from_m`` (default): 2 (2N - 1 - <m>) / N, the model's own formula
-  applied to the measured <m> (the like-for-like comparison);
-* ``backbone``: the mean of z = 2 N_c / N' over packings (rattlers removed).
+* ``backbone`` (default): the mean of z = 2 N_c / N' over packings, rattlers
+  removed: the paper's measured <z> (-> 4 at mu -> 0, -> 3 at large mu);
+* ``from_m``: 2 (2N - 1 - <m>) / N, the model's formula applied to the
+  measured <m>.  With rattlers (15 % of the disks at large mu) the measured
+  m = 2N' - 1 - N_c saturates near N'/2 - 1 rather than N/2 - 1, so this
+  comparison exposes what the model's use of N instead of N' misses.
 
 Residuals (measured - predicted) are stored per (model, N, mu).
 """
@@ -157,7 +160,7 @@ class ZPredictionConfig(ExperimentConfig):
     kind: Literal["z_prediction"]
     fits: list[str] = Field(min_length=1, description="names of stored probability_fit experiments")
     ensembles: list[EnsembleRef] = Field(min_length=1, description="measured ensembles to compare with")
-    z_measure: Literal["from_m", "backbone"] = "from_m"
+    z_measure: Literal["backbone", "from_m"] = "backbone"
 
 
 class ZPrediction(ExperimentKind):
