@@ -29,6 +29,7 @@ from sqlalchemy import select
 from framework import plotting
 from framework.config import ConfigError, ExperimentConfig, PluginRef
 from framework.experiments import ExperimentKind, Unit
+from framework.histograms import saddle_order_histograms
 from framework.interfaces import FitResult
 from framework.store import FitRow, Observable, PackingRow, parameters_key
 
@@ -62,8 +63,6 @@ def ensemble_samples(store, ref: EnsembleRef):
 
 def histograms(mu, m, n):
     """Sorted unique mu and counts[i, m] (m = 0..N/2 - 1)."""
-    from plugins.probability.histograms import saddle_order_histograms  # noqa: PLC0415 (pure helper)
-
     return saddle_order_histograms(mu, m, n)
 
 

@@ -39,6 +39,7 @@ from scipy.optimize import brentq
 from scipy.special import gammaln, logsumexp
 from scipy.stats import chi2 as chi2_distribution
 
+from framework.histograms import check_mu, saddle_range
 from framework.interfaces import FitResult, Params, ProbabilityModel
 from framework.plugins import hookimpl
 
@@ -49,22 +50,6 @@ CHI2_MIN_EXPECTED = 5.0
 # --------------------------------------------------------------------------
 # Pure functions (usable without a plugin instance)
 # --------------------------------------------------------------------------
-def saddle_range(n) -> tuple[int, int]:
-    """``(N_c^0, m_max) = (2N - 1, N/2 - 1)`` for ``n`` disks in 2D.
-
-    Raises ``ValueError`` unless ``n`` is an even integer >= 4.
-    """
-    if isinstance(n, (bool, np.bool_)) or not isinstance(n, (int, np.integer)):
-        if isinstance(n, (float, np.floating)) and float(n).is_integer():
-            n = int(n)
-        else:
-            raise ValueError(f"N must be an even integer >= 4, got {n!r}")
-    n = int(n)
-    if n < 4 or n % 2:
-        raise ValueError(f"N must be an even integer >= 4 (m_max = N/2 - 1 >= 1), got N = {n}")
-    return 2 * n - 1, n // 2 - 1
-
-
 def log_c_m(c_m: str, m_max: int) -> np.ndarray:
     """log c_m for m = 0..m_max: zeros for ``"unity"``, Eq. 3 for ``"exponential"``."""
     m = np.arange(m_max + 1, dtype=float)
@@ -81,22 +66,6 @@ def log_coefficients(n, c_m: str, log_delta: float) -> np.ndarray:
     m = np.arange(m_max + 1, dtype=float)
     log_binom = gammaln(nc0 + 1.0) - gammaln(m + 1.0) - gammaln(nc0 - m + 1.0)
     return log_c_m(c_m, m_max) + log_binom - m * log_delta
-
-
-def check_mu(mu) -> np.ndarray:
-    """``mu`` as a 1-D float array (a scalar becomes length 1).
-
-    Raises ``ValueError`` for NaN, negative values or more than one dimension;
-    ``+inf`` (no sliding) is allowed.
-    """
-    arr = np.atleast_1d(np.asarray(mu, dtype=float))
-    if arr.ndim != 1:
-        raise ValueError(f"mu must be a scalar or a 1-D array, got shape {arr.shape}")
-    if np.isnan(arr).any():
-        raise ValueError("mu contains NaN")
-    if (arr < 0).any():
-        raise ValueError(f"mu must be >= 0 (friction coefficients), got {arr[arr < 0][:5].tolist()}")
-    return arr
 
 
 def log_power_series(mu, log_a: np.ndarray) -> np.ndarray:

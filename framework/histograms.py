@@ -1,12 +1,43 @@
-"""Saddle-order histograms from per-packing (mu, m) pairs.
+"""Saddle orders of an N-disk system and their histograms over mu.
 
-The input side of :meth:`ProbabilityModel.fit`: a pure function, no database.
+The range of m (N_c^0 = 2N - 1, m_max = N/2 - 1 in 2D), the validity of a
+friction coefficient, and the input side of :meth:`ProbabilityModel.fit`:
+pure functions, no database, no model.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from plugins.probability.power_series import check_mu, saddle_range
+def saddle_range(n) -> tuple[int, int]:
+    """``(N_c^0, m_max) = (2N - 1, N/2 - 1)`` for ``n`` disks in 2D.
+
+    Raises ``ValueError`` unless ``n`` is an even integer >= 4.
+    """
+    if isinstance(n, (bool, np.bool_)) or not isinstance(n, (int, np.integer)):
+        if isinstance(n, (float, np.floating)) and float(n).is_integer():
+            n = int(n)
+        else:
+            raise ValueError(f"N must be an even integer >= 4, got {n!r}")
+    n = int(n)
+    if n < 4 or n % 2:
+        raise ValueError(f"N must be an even integer >= 4 (m_max = N/2 - 1 >= 1), got N = {n}")
+    return 2 * n - 1, n // 2 - 1
+
+
+def check_mu(mu) -> np.ndarray:
+    """``mu`` as a 1-D float array (a scalar becomes length 1).
+
+    Raises ``ValueError`` for NaN, negative values or more than one dimension;
+    ``+inf`` (no sliding) is allowed.
+    """
+    arr = np.atleast_1d(np.asarray(mu, dtype=float))
+    if arr.ndim != 1:
+        raise ValueError(f"mu must be a scalar or a 1-D array, got shape {arr.shape}")
+    if np.isnan(arr).any():
+        raise ValueError("mu contains NaN")
+    if (arr < 0).any():
+        raise ValueError(f"mu must be >= 0 (friction coefficients), got {arr[arr < 0][:5].tolist()}")
+    return arr
 
 
 def saddle_order_histograms(mu, m, n) -> tuple[np.ndarray, np.ndarray]:
