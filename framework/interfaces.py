@@ -178,9 +178,11 @@ class Minimizer(Plugin):
     kind = "minimizer"
     STATUS = ("converged", "below_floor", "max_steps", "capacity_exceeded")
 
-    @abstractmethod
     def supports(self, law: ContactLaw) -> bool:
-        """Whether this minimizer can serve ``law`` (rotations, history)."""
+        """Whether this minimizer can serve ``law``.  The kernel contracts above
+        cover conservative laws and laws with rotations and history; a law
+        with history but no rotations has no kernel signature."""
+        return law.needs_rotation or not law.has_history
 
     @abstractmethod
     def kernel(self, law: ContactLaw):

@@ -1,8 +1,6 @@
 """Experiment kinds end to end: stability, probability_fit, z_prediction, pipeline."""
 import json
-
 import numpy as np
-import pytest
 
 from framework.cli import main
 from framework.experiments import load, run_experiment

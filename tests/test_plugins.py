@@ -1,11 +1,8 @@
 """Plugin discovery and lookup: built-ins through entry points, third parties the same way."""
-import sys
 import types
 
-import numpy as np
 import pytest
 
-from framework.interfaces import ContactLaw, Params
 from framework.plugins import Registry, UnknownPlugin, default_registry, hookimpl
 
 

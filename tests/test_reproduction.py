@@ -1,8 +1,6 @@
 """Long reproduction runs (marked slow: `make test-slow`)."""
-import json
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from framework.cli import main

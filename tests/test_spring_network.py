@@ -29,7 +29,7 @@ from framework.interfaces import EnumerationTask
 from framework.packing import bidisperse_diameters, find_contacts, minimum_image, observe
 from framework.volumes import line_volume, mu_angle, sheet_triangles, sheet_volume, small_mu_slope
 from plugins.contact_laws.frictionless import Frictionless
-from plugins.enumerators.continuation import LineTracer, Tracer
+from plugins.enumerators.continuation import Tracer
 from plugins.enumerators.jamming import Jamming
 from plugins.enumerators.spring_constraints import ConstraintSystem, ParentError
 from plugins.enumerators.spring_network import SpringNetwork, broken_sets

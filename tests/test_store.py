@@ -4,11 +4,11 @@ import json
 import numpy as np
 import pytest
 
-from framework.cli import compare_rows, main
+from framework.cli import compare_rows
 from framework.execution import ProcessExecutor, SerialExecutor
 from framework.experiments import load, run_experiment
 from framework.packing import Packing, observe
-from framework.store import PackingRow, Store, WorkUnit, decode_array, encode_array, packing_row, row_packing
+from framework.store import Store, WorkUnit, decode_array, encode_array, packing_row, row_packing
 
 from conftest import SMALL
 

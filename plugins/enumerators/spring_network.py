@@ -39,7 +39,6 @@ from __future__ import annotations
 import itertools
 from typing import Iterator, Literal
 
-import numpy as np
 from pydantic import Field, model_validator
 
 from framework.interfaces import EnumerationTask, Enumerator, Minimizer, Params

@@ -163,9 +163,6 @@ class DampedMD(Minimizer):
     name = "damped_md"
     Params = DampedMDParams
 
-    def supports(self, law: ContactLaw) -> bool:
-        return law.needs_rotation or not law.has_history
-
     def kernel(self, law: ContactLaw):
         if not self.supports(law):
             raise TypeError(f"minimizer {self.name!r} cannot serve contact law {law.name!r} "

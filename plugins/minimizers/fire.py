@@ -256,11 +256,6 @@ class Fire(Minimizer):
     name = "fire"
     Params = FireParams
 
-    def supports(self, law: ContactLaw) -> bool:
-        # rotations come with a history state in the kernel contract; a law
-        # with history but no rotations has no kernel signature here
-        return law.needs_rotation or not law.has_history
-
     def kernel(self, law: ContactLaw):
         if not self.supports(law):
             raise TypeError(f"minimizer {self.name!r} cannot serve contact law {law.name!r} "

@@ -71,7 +71,7 @@ from framework.balance import balance_problem, check_certificate, unloaded_mask
 from framework.interfaces import MuMinResult, Params, StabilityEstimator
 from framework.packing import ContactNetwork
 from framework.plugins import hookimpl
-from plugins.stability.cone_lp import ConeSolve, cone_model
+from plugins.stability.cone_lp import cone_model
 
 HALF_PI = 0.5 * math.pi
 
