@@ -1,5 +1,6 @@
 """Experiment kinds end to end: stability, probability_fit, z_prediction, pipeline."""
 import json
+
 import numpy as np
 
 from framework.cli import main
