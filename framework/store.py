@@ -281,9 +281,12 @@ class Store:
                 s.query(table).filter(table.experiment_id == experiment_id).delete()
             s.query(Experiment).filter(Experiment.id == experiment_id).delete()
 
-    def packings(self, experiment_id: int, **where) -> list[PackingRow]:
+    def packings(self, experiment_id: int, ids=None, **where) -> list[PackingRow]:
+        """Packing rows of an experiment (only ``ids`` when given), by id."""
         with self.sessions() as s:
             q = select(PackingRow).where(PackingRow.experiment_id == experiment_id)
+            if ids is not None:
+                q = q.where(PackingRow.id.in_(list(ids)))
             for k, v in where.items():
                 q = q.where(getattr(PackingRow, k) == v)
             return list(s.scalars(q.order_by(PackingRow.id)))

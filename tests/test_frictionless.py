@@ -78,3 +78,23 @@ def test_law_picks_cells_only_where_they_fit():
     forced = Frictionless({"neighbor": "cells"})
     # a 6-disk cell has fewer than 3 cells per side: all pairs, whatever is asked
     assert forced.force_kernel(6, box_for_fraction(d6, 0.9), d6)[0] is forces_all_pairs
+
+
+@pytest.mark.parametrize("n, phi", [(6, 0.9), (64, 0.88)])
+def test_virial_pressure_is_minus_the_energy_derivative_in_area(n, phi, rng):
+    """P = (1/2A) sum f_n r (what packings store) equals -dV/dA under affine
+    compression of positions and box, the thermodynamic definition at T = 0."""
+    pos, diam, box = config(rng, n, phi)
+    law = Frictionless()
+    p_virial = law.pressure(Packing(pos, diam, box))
+
+    def v(scale):
+        return law.energy(Packing(pos * scale, diam, box * scale))
+
+    h = 1e-6
+    area = np.prod(box)
+    # A(s) = s^2 A: dV/dA = (dV/ds) / (2 A) at s = 1; central difference,
+    # truncation ~h^2, round-off ~1e-16 V / h: 1e-7 relative is safe
+    dv_ds = (v(1 + h) - v(1 - h)) / (2 * h)
+    assert p_virial == pytest.approx(-dv_ds / (2 * area), rel=1e-7)
+    assert p_virial > 0

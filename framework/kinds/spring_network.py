@@ -30,7 +30,7 @@ from framework import plotting_families
 from framework.balance import BalanceError
 from framework.config import ConfigError, ExperimentConfig, PluginRef
 from framework.experiments import ExperimentKind, Unit
-from framework.packing import Observables, Packing
+from framework.packing import Observables, Packing, packing_fraction
 from framework.store import (BranchPointRow, BranchRow, MuMinRow, Observable, PackingRow,
                              VolumeRow, encode_array, packing_row, parameters_key, row_packing)
 from framework.volumes import line_volume, log_mu_grid, sheet_triangles, sheet_volume, small_mu_slope
@@ -217,7 +217,7 @@ class SpringNetworkKind(ExperimentKind):
             net = sysm.kept_network(nd.u)
             q2, spec = sysm.invariants(nd.u, net.alive)
             obs = Observables(sysm.parent.n, net.n_prime, net.n_contacts, net.saddle_order, net.z,
-                              float(np.pi * np.sum(sysm.parent.diameters ** 2) / 4 / box[0] ** 2), q2, spec)
+                              packing_fraction(sysm.parent.diameters, box), q2, spec)
             packing = Packing(pos, sysm.parent.diameters, box, mu=0.0, meta={
                 "status": "branch_point", "solver": br.solver, "lambdas": nd.lam.tolist(),
                 "constraint_error": sysm.constraint_error(nd.u, nd.lam),

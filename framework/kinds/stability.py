@@ -112,7 +112,7 @@ class Stability(ExperimentKind):
 
         ids = _select(store, cfg.packings)
         min_contacts = _min_contacts(cfg, store, default_registry())
-        rows = {r.id: r for r in store.packings(store.find_experiment(cfg.packings.experiment).id)}
+        rows = {r.id: r for r in store.packings(store.find_experiment(cfg.packings.experiment).id, ids=ids)}
         per = cfg.packings_per_unit
         out = []
         for u in range(math.ceil(len(ids) / per)):
@@ -132,10 +132,11 @@ class Stability(ExperimentKind):
         results = []
         for item in unit.payload["packings"]:
             packing = Packing(item["positions"], item["diameters"], item["box"])
+            # one network per packing, shared by every estimator
+            net = ContactNetwork.from_packing(packing, unit.payload["min_contacts"])
             for ref, est in zip(cfg.estimators, estimators):
                 t0 = time.perf_counter()
                 try:
-                    net = ContactNetwork.from_packing(packing, unit.payload["min_contacts"])
                     res = est.mu_min(net)
                     results.append((item["id"], ref, res.mu_min, res.status, res.residual, res.seconds,
                                     np.stack([res.f_n, res.f_t]) if cfg.store_forces else None))

@@ -68,6 +68,7 @@ from pydantic import Field, field_validator
 from framework.interfaces import ContactLaw, Params
 from framework.packing import Packing, find_contacts, minimum_image
 from framework.plugins import hookimpl
+from plugins.contact_laws.cells import bin_disks
 from plugins.contact_laws.frictionless import Frictionless
 
 SLOTS = 16            # history slots per disk (contacts with higher-index partners)
@@ -144,19 +145,12 @@ def _pairs_cells(pos, diam, box, skin, nl_i, nl_j, nl_n, info):
         dmax = max(dmax, diam[i])
     ncx = int(lx / (dmax + skin))
     ncy = int(ly / (dmax + skin))
-    head = np.full(ncx * ncy, -1, dtype=np.int64)
-    nxt = np.empty(n, dtype=np.int64)
-    for i in range(n):
-        cx = int(np.floor((pos[i, 0] % lx) / lx * ncx)) % ncx
-        cy = int(np.floor((pos[i, 1] % ly) / ly * ncy)) % ncy
-        c = cx * ncy + cy
-        nxt[i] = head[c]
-        head[c] = i
+    head, nxt = bin_disks(pos, box, ncx, ncy)
     for cx in range(ncx):
         for cy in range(ncy):
             i = head[cx * ncy + cy]
             while i >= 0:
-                for k in range(5):
+                for k in range(5):  # the half shell: see plugins/contact_laws/cells.py
                     if k == 0:
                         j = nxt[i]
                     else:

@@ -24,6 +24,7 @@ from pydantic import Field
 from framework.interfaces import ContactLaw, Params
 from framework.packing import Packing, find_contacts
 from framework.plugins import hookimpl
+from plugins.contact_laws.cells import bin_disks
 
 
 @njit(cache=True, inline="always")
@@ -109,14 +110,7 @@ def forces_cells(pos, diam, box, lp, F):
     ncy = int(ly / dmax)
     if ncx < 3 or ncy < 3:
         return forces_all_pairs(pos, diam, box, lp, F)
-    head = np.full(ncx * ncy, -1, dtype=np.int64)
-    nxt = np.empty(n, dtype=np.int64)
-    for i in range(n):
-        cx = int(np.floor(pos[i, 0] / lx * ncx)) % ncx
-        cy = int(np.floor(pos[i, 1] / ly * ncy)) % ncy
-        c = cx * ncy + cy
-        nxt[i] = head[c]
-        head[c] = i
+    head, nxt = bin_disks(pos, box, ncx, ncy)
     F[:, :] = 0.0
     e = 0.0
     for cx in range(ncx):
@@ -126,8 +120,7 @@ def forces_cells(pos, diam, box, lp, F):
                 xi = pos[i, 0]
                 yi = pos[i, 1]
                 di = diam[i]
-                # same cell (j after i in the chain) and 4 forward neighbours
-                for k in range(5):
+                for k in range(5):  # the half shell: see plugins/contact_laws/cells.py
                     if k == 0:
                         j = nxt[i]
                     else:

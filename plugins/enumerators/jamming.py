@@ -44,6 +44,32 @@ REGROW = 8  # frictional laws: consecutive same-direction steps before dphi doub
 
 
 @njit(cache=True)
+def disk_fraction(diam, box):
+    """Packing fraction of disks of diameters ``diam`` in the cell ``box``."""
+    area = 0.0
+    for i in range(diam.shape[0]):
+        area += 0.25 * np.pi * diam[i] * diam[i]
+    return area / (box[0] * box[1])
+
+
+@njit(cache=True)
+def next_step(v, v_low, direction, dphi, dphi0, same, regrow):
+    """The Gao et al. decision after a relaxation that did not land in the
+    window: compress (+1) if V/N <= v_low, else decompress (-1); halve dphi
+    at each change of direction.  With ``regrow`` > 0, dphi doubles again
+    (never above dphi0) after ``regrow`` steps in one direction; ``same``
+    counts them.  Returns (direction, dphi, same)."""
+    want = 1.0 if v <= v_low else -1.0
+    if want != direction:
+        return want, 0.5 * dphi, 0
+    if regrow > 0:
+        same += 1
+        if same >= regrow:
+            return direction, min(2.0 * dphi, dphi0), 0
+    return direction, dphi, same
+
+
+@njit(cache=True)
 def rescale(pos, box, phi, new_phi):
     """Affine compression (new_phi > phi) or decompression of positions and box; returns new_phi."""
     scale = np.sqrt(phi / new_phi)
@@ -62,12 +88,10 @@ def jam(relax, force_kernel, pos, diam, box, lp, mp, v_low, v_high, dphi0, dphi_
     Returns (status, energy, cycles, total_minimizer_steps).
     """
     n = pos.shape[0]
-    area_disks = 0.0
-    for i in range(n):
-        area_disks += 0.25 * np.pi * diam[i] * diam[i]
-    phi = area_disks / (box[0] * box[1])
+    phi = disk_fraction(diam, box)
     dphi = dphi0
     direction = 1.0
+    same = 0
     total = 0
     e = 0.0
     for cycle in range(max_cycles):
@@ -78,10 +102,7 @@ def jam(relax, force_kernel, pos, diam, box, lp, mp, v_low, v_high, dphi0, dphi_
         v = e / n
         if code == 0 and v_low < v < v_high:
             return JAMMED, e, cycle + 1, total
-        want = 1.0 if v <= v_low else -1.0
-        if want != direction:
-            dphi *= 0.5
-            direction = want
+        direction, dphi, same = next_step(v, v_low, direction, dphi, dphi0, 0, 0)
         if dphi < dphi_min:
             return STEP_TOO_SMALL, e, cycle + 1, total
         phi = rescale(pos, box, phi, phi + direction * dphi)
@@ -110,10 +131,7 @@ def jam_frictional(relax, force_kernel, pos, theta, diam, box, lp, state, mp, v_
     the accepted state must be converged, and it always is: an unconverged
     state at or below v_high still ends the trial as not converged."""
     n = pos.shape[0]
-    area_disks = 0.0
-    for i in range(n):
-        area_disks += 0.25 * np.pi * diam[i] * diam[i]
-    phi = area_disks / (box[0] * box[1])
+    phi = disk_fraction(diam, box)
     dphi = dphi0
     direction = 1.0
     total = 0
@@ -129,16 +147,7 @@ def jam_frictional(relax, force_kernel, pos, theta, diam, box, lp, state, mp, v_
             return OVERFLOW, e, cycle + 1, total
         if code == 0 and v_low < v < v_high:
             return JAMMED, e, cycle + 1, total
-        want = 1.0 if v <= v_low else -1.0
-        if want != direction:
-            dphi *= 0.5
-            direction = want
-            same = 0
-        else:
-            same += 1
-            if same >= REGROW:
-                dphi = min(2.0 * dphi, dphi0)
-                same = 0
+        direction, dphi, same = next_step(v, v_low, direction, dphi, dphi0, same, REGROW)
         if dphi < dphi_min:
             return STEP_TOO_SMALL, e, cycle + 1, total
         phi = rescale(pos, box, phi, phi + direction * dphi)

@@ -42,6 +42,13 @@ DT0, DT_MAX, DT_MIN, N_MIN, F_INC, F_DEC, ALPHA0, F_ALPHA, FTOL, FTOL_ABS, MAX_S
 
 
 @njit(cache=True)
+def fire_params(mp):
+    """The FIRE parameter array (``Fire.kernel``) as named values."""
+    return (mp[DT0], mp[DT_MAX], mp[DT_MIN], int(mp[N_MIN]), mp[F_INC], mp[F_DEC], mp[ALPHA0],
+            mp[F_ALPHA], mp[FTOL], mp[FTOL_ABS], int(mp[MAX_STEPS]))
+
+
+@njit(cache=True)
 def _max_abs(a):
     m = 0.0
     for i in range(a.shape[0]):
@@ -64,17 +71,7 @@ def fire_relax(force_kernel, pos, diam, box, lp, mp, floor):
     semi-implicit Euler update.
     """
     n = pos.shape[0]
-    dt0 = mp[DT0]
-    dt_max = mp[DT_MAX]
-    dt_min = mp[DT_MIN]
-    n_min = int(mp[N_MIN])
-    f_inc = mp[F_INC]
-    f_dec = mp[F_DEC]
-    alpha0 = mp[ALPHA0]
-    f_alpha = mp[F_ALPHA]
-    ftol = mp[FTOL]
-    ftol_abs = mp[FTOL_ABS]
-    max_steps = int(mp[MAX_STEPS])
+    dt0, dt_max, dt_min, n_min, f_inc, f_dec, alpha0, f_alpha, ftol, ftol_abs, max_steps = fire_params(mp)
 
     F = np.empty_like(pos)
     v = np.zeros_like(pos)
@@ -149,17 +146,7 @@ def fire_relax_rot(force_kernel, pos, theta, diam, box, lp, state, mp, floor):
     3 the law's state overflowed.
     """
     n = pos.shape[0]
-    dt0 = mp[DT0]
-    dt_max = mp[DT_MAX]
-    dt_min = mp[DT_MIN]
-    n_min = int(mp[N_MIN])
-    f_inc = mp[F_INC]
-    f_dec = mp[F_DEC]
-    alpha0 = mp[ALPHA0]
-    f_alpha = mp[F_ALPHA]
-    ftol = mp[FTOL]
-    ftol_abs = mp[FTOL_ABS]
-    max_steps = int(mp[MAX_STEPS])
+    dt0, dt_max, dt_min, n_min, f_inc, f_dec, alpha0, f_alpha, ftol, ftol_abs, max_steps = fire_params(mp)
 
     inertia = np.empty(n)
     for i in range(n):

@@ -155,7 +155,50 @@ def warm_backend_available() -> bool:
         return False
 
 
-class WarmConeModel:
+def _silent_highs(highs_cls, lp, tol: float):
+    """A HiGHS instance holding ``lp``, printing nothing, with feasibility tolerances ``tol``."""
+    h = highs_cls()
+    h.setOptionValue("output_flag", False)
+    h.setOptionValue("log_to_console", False)
+    h.setOptionValue("primal_feasibility_tolerance", tol)
+    h.setOptionValue("dual_feasibility_tolerance", tol)
+    h.passModel(lp)
+    return h
+
+
+class _HighsConeModel:
+    """What the two HiGHS formulations share: one warm instance, an angle
+    setter (``_set_angle``) and a reader of the optimum (``_read``)."""
+
+    def solve(self, phi: float, ipm: bool = False) -> ConeSolve | None:
+        """``G(phi)``; ``ipm``: interior point with crossover instead of a warm dual simplex;
+        ``None`` when infeasible."""
+        self.n_solves += 1
+        self._set_angle(phi)
+        h, status_enum = self._h, self._mod.HighsModelStatus
+        if ipm:
+            self.n_ipm += 1
+            h.setOptionValue("solver", "ipm")
+        h.run()
+        if ipm:
+            h.setOptionValue("solver", "choose")
+        info = h.getInfo()
+        self.simplex_iterations += info.simplex_iteration_count
+        status = h.getModelStatus()
+        if status == status_enum.kInfeasible:
+            return None
+        if status != status_enum.kOptimal:
+            raise LPSolveError(f"HiGHS failed at phi = {phi!r}: {h.modelStatusToString(status)}")
+        sol = h.getSolution()
+        return self._read(phi, np.asarray(sol.col_value), np.asarray(sol.row_dual),
+                          float(info.objective_function_value))
+
+    def frictionless(self) -> np.ndarray | None:
+        self.n_solves += 1
+        return _frictionless(self.prob, self.tol)
+
+
+class WarmConeModel(_HighsConeModel):
     """``G(phi)`` on one HiGHS instance, warm-started from the last basis."""
 
     name = "highs_warm"
@@ -181,17 +224,13 @@ class WarmConeModel:
         lp.col_upper_ = np.full(n_col, inf)
         lp.row_lower_ = np.concatenate([np.zeros(r), [float(k)], np.full(2 * k, -inf)])
         lp.row_upper_ = np.concatenate([np.zeros(r), [float(k)], np.zeros(2 * k)])
-        h = highs_cls()
-        h.setOptionValue("output_flag", False)
-        h.setOptionValue("log_to_console", False)
-        h.setOptionValue("primal_feasibility_tolerance", tol)
-        h.setOptionValue("dual_feasibility_tolerance", tol)
-        h.passModel(lp)
+        h = _silent_highs(highs_cls, lp, tol)
         self._h, self._mod = h, mod
         self._rows_plus = r + 1 + np.arange(k)
         self._rows_minus = r + 1 + k + np.arange(k)
         self.n_solves = 0
         self.n_ipm = 0
+        self.simplex_iterations = 0
 
     def _set_angle(self, phi: float) -> None:
         c, s = math.cos(phi), math.sin(phi)
@@ -202,35 +241,13 @@ class WarmConeModel:
             h.changeCoeff(rp, k + i, c)
             h.changeCoeff(rm, k + i, -c)
 
-    def solve(self, phi: float, ipm: bool = False) -> ConeSolve | None:
-        """``G(phi)``; ``ipm``: interior point with crossover instead of a warm dual simplex."""
-        self.n_solves += 1
-        self._set_angle(phi)
-        h, status_enum = self._h, self._mod.HighsModelStatus
-        if ipm:
-            self.n_ipm += 1
-            h.setOptionValue("solver", "ipm")
-        h.run()
-        if ipm:
-            h.setOptionValue("solver", "choose")
-        status = h.getModelStatus()
-        if status == status_enum.kInfeasible:
-            return None
-        if status != status_enum.kOptimal:
-            raise LPSolveError(f"HiGHS failed at phi = {phi!r}: {h.modelStatusToString(status)}")
-        sol = h.getSolution()
-        x = np.asarray(sol.col_value)
-        y = np.asarray(sol.row_dual)
+    def _read(self, phi, x, y, objective) -> ConeSolve:
         k, r = self.k, self._r
         d = _cone_slope(phi, x[:k], x[k:2 * k], y[r + 1:r + 1 + k], y[r + 1 + k:])
-        return ConeSolve(phi, float(h.getInfo().objective_function_value), x[:-1].copy(), d)
-
-    def frictionless(self) -> np.ndarray | None:
-        self.n_solves += 1
-        return _frictionless(self.prob, self.tol)
+        return ConeSolve(phi, objective, x[:-1].copy(), d)
 
 
-class EdgeConeModel:
+class EdgeConeModel(_HighsConeModel):
     """An equivalent ``G(phi)`` with the cone written by its edges.
 
     Per contact, ``f_n = cos(phi) (a + b)`` and ``f_t = sin(phi) (a - b) + p - q``
@@ -307,12 +324,7 @@ class EdgeConeModel:
         lp.col_upper_ = np.full(n_col, math.inf)
         lp.row_lower_ = np.concatenate([np.zeros(r), [float(k)]])
         lp.row_upper_ = lp.row_lower_.copy()
-        h = highs_cls()
-        h.setOptionValue("output_flag", False)
-        h.setOptionValue("log_to_console", False)
-        h.setOptionValue("primal_feasibility_tolerance", tol)
-        h.setOptionValue("dual_feasibility_tolerance", tol)
-        h.passModel(lp)
+        h = _silent_highs(highs_cls, lp, tol)
         self._h, self._mod, self._lp = h, mod, lp
         self._an_t, self._at_t = an.T.tocsr(), at.T.tocsr()
         self._phi = 0.0
@@ -338,37 +350,14 @@ class EdgeConeModel:
             h.setBasis(basis)
         self._phi = phi
 
-    def solve(self, phi: float, ipm: bool = False) -> ConeSolve | None:
-        """``G(phi)``; ``ipm``: interior point with crossover instead of a warm dual simplex."""
-        self.n_solves += 1
-        self._set_angle(phi)
-        h, status_enum = self._h, self._mod.HighsModelStatus
-        if ipm:
-            self.n_ipm += 1
-            h.setOptionValue("solver", "ipm")
-        h.run()
-        if ipm:
-            h.setOptionValue("solver", "choose")
-        info = h.getInfo()
-        self.simplex_iterations += info.simplex_iteration_count
-        status = h.getModelStatus()
-        if status == status_enum.kInfeasible:
-            return None
-        if status != status_enum.kOptimal:
-            raise LPSolveError(f"HiGHS failed at phi = {phi!r}: {h.modelStatusToString(status)}")
-        sol = h.getSolution()
-        x = np.asarray(sol.col_value)
-        y = np.asarray(sol.row_dual)[:self._r]
+    def _read(self, phi, x, y, objective) -> ConeSolve:
+        y = y[:self._r]
         k = self.k
         a, b, p, q = x[:k], x[k:2 * k], x[2 * k:3 * k], x[3 * k:]
         c, s = math.cos(phi), math.sin(phi)
         d = float(-s * ((self._an_t @ y) @ (a + b)) + c * ((self._at_t @ y) @ (a - b)))
         f = np.concatenate([c * (a + b), s * (a - b) + p - q])
-        return ConeSolve(phi, float(info.objective_function_value), f, d)
-
-    def frictionless(self) -> np.ndarray | None:
-        self.n_solves += 1
-        return _frictionless(self.prob, self.tol)
+        return ConeSolve(phi, objective, f, d)
 
 
 def cone_model(prob: BalanceProblem, tol: float, backend: str):
