@@ -13,7 +13,7 @@ import pytest
 import plugins.stability.lp as lp_module
 import plugins.stability.monte_carlo as mc_module
 import plugins.stability.socp as socp_module
-from framework.balance import check_certificate
+from framework.balance import balance_problem, check_certificate
 from framework.packing import Packing
 from framework.plugins import Registry
 from packing_factory import (isolated_triangle, jammed_onset_packing, network, order_m_network,
@@ -237,8 +237,8 @@ def test_socp_two_disk_closed_form(deg):
     pytest.importorskip("cvxpy")
     net = network(two_disk_cell(np.radians(deg)), 2)
     r = SOCP().mu_min(net)
-    # bisection rtol 1e-8, clarabel tolerance 1e-9: 1e-6
-    assert checked(r, net) == pytest.approx(np.tan(np.radians(deg)), rel=1e-6)
+    # bisection rtol 1e-8 and a centred certificate: 1e-7 (measured 1e-9)
+    assert checked(r, net) == pytest.approx(np.tan(np.radians(deg)), rel=1e-7)
 
 
 def test_socp_infeasible():
@@ -247,29 +247,58 @@ def test_socp_infeasible():
     assert r.mu_min == math.inf and r.status == "infeasible"
 
 
-@pytest.mark.parametrize("m", [1, 2, 4])
-def test_lp_and_socp_agree(networks30, m):
-    # socp: bisection on clarabel solves (slack tolerance 1e-6 on forces of mean 1) and a
-    # polish without the contacts it leaves nearly unloaded; measured agreement with lp
-    # 4.4e-6 at worst on these networks, so 1e-5 absolute (the 1e-6 goal is not reached)
+def _agree(net):
+    """lp and socp on one network, both certificates checked, to the issue's 1e-6
+    (absolute).  Measured on these networks: |socp - lp| <= 3.6e-8 (table in
+    docs/stability.md).  socp's certificate can never be below lp's proven lower
+    end, and socp's own lower end must not be above lp's certificate (1e-12
+    relative: round-off of the ratios)."""
     pytest.importorskip("cvxpy")
-    net = networks30[m]
     a = LP().mu_min(net)
     b = SOCP().mu_min(net)
     checked(b, net, tol=1e-8)
-    assert b.mu_min == pytest.approx(a.mu_min, abs=1e-5)
-    assert b.mu_min >= a.mu_min * (1 - 1e-7)  # a certificate: not below the exact value
+    assert b.mu_min == pytest.approx(a.mu_min, abs=1e-6)
+    assert b.mu_min >= a.info["mu_lower"] * (1 - 1e-12)
+    assert b.info["mu_lower"] <= a.mu_min * (1 + 1e-12)
+
+
+@pytest.mark.parametrize("m", [1, 2, 4])
+def test_lp_and_socp_agree(networks30, m):
+    _agree(networks30[m])
+
+
+@pytest.mark.parametrize("m", [1, 4])
+def test_lp_and_socp_agree_second_packing(m):
+    _agree(order_m_network(network(jammed_onset_packing(30, 1), 3), m, seed=m, min_contacts=2))
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("m", [1, 2, 4])
 def test_lp_and_socp_agree_n128(m):
-    pytest.importorskip("cvxpy")
-    net = order_m_network(network(jammed_onset_packing(128, 0), 3), m, seed=m, min_contacts=2)
+    _agree(order_m_network(network(jammed_onset_packing(128, 0), 3), m, seed=m, min_contacts=2))
+
+
+def test_socp_repair_gives_exact_balance(networks30):
+    # exact lp forces plus solver-level noise (1e-9), and 1e-10 on the contacts lp
+    # leaves unloaded: the repair unloads those (below zero_force = 1e-8), keeps
+    # f_n >= 0 and removes the balance residual to round-off (1e-13, forces of order 1)
+    net = networks30[4]
+    prob = balance_problem(net)
+    k = prob.k
     a = LP().mu_min(net)
-    b = SOCP().mu_min(net)
-    checked(b, net, tol=1e-8)
-    assert b.mu_min == pytest.approx(a.mu_min, abs=1e-5)
+    f = np.concatenate([a.f_n[prob.contacts], a.f_t[prob.contacts]])
+    f = f / f[:k].max()
+    unloaded = np.flatnonzero(f[:k] == 0.0)
+    assert unloaded.size >= 2
+    rng = np.random.default_rng(0)
+    noisy = f + 1e-9 * rng.standard_normal(f.size)
+    noisy[unloaded], noisy[k + unloaded] = 1e-10, 1e-10
+    assert np.max(np.abs(prob.matrix @ noisy)) > 1e-10
+    g = socp_module.repair_forces(prob, noisy, zero_force=1e-8)
+    assert np.max(np.abs(prob.matrix @ g)) <= 1e-13
+    assert np.all(g[:k] >= 0.0)
+    assert np.all(g[unloaded] == 0.0) and np.all(g[k + unloaded] == 0.0)
+    assert np.max(np.abs(g - f)) <= 1e-7   # a correction of the order of the noise
 
 
 def test_mu_min_prints_nothing(networks30, capfd):

@@ -2,14 +2,46 @@
 (cvxpy + clarabel, the optional extra ``socp``), so spheres can follow.
 
 Same problem as :mod:`plugins.stability.lp`: balance ``A f = 0``
-(:mod:`framework.balance`), mean ``f_n = 1`` inside the solver (certificate
-returned with ``sum f_n = 1``), and the smallest mu with
-``||f_t|| <= mu f_n`` at every contact, written as a second-order cone (in
-2D ``||f_t|| = |f_t|``).  For fixed mu, ``min s`` subject to ``||f_t|| <= mu f_n + s``
-is a conic program whose optimum is <= 0 exactly when the network is
-stable at mu; mu_min is found by bisection on mu, each stable solve's own
-largest |f_t|/f_n moving the upper end down.  A solve at ``mu_max`` decides first
-whether any finite friction below it suffices (else mu_min = inf, status
+(:mod:`framework.balance`), ``f_n >= 0``, and the smallest mu with
+``||f_t|| <= mu f_n`` at every contact (in 2D ``||f_t|| = |f_t|``); the
+certificate is returned with ``sum f_n = 1``.
+
+Decision problem.  At fixed mu the conic program::
+
+    V(mu) = max sum f_n   s.t.  A f = 0,  0 <= f_n <= 1,  ||f_t|| <= mu f_n
+
+is always feasible (f = 0) and bounded, so clarabel never has to certify
+infeasibility.  ``V(mu) = 0`` when the network is unstable at mu, and
+``V(mu) >= 1`` when it is stable (any balancing forces, scaled to
+``max f_n = 1``, are feasible): V jumps at mu_min, and the threshold
+``V >= 1/2`` separates the two cases with a margin of order one.  (The
+earlier formulation, ``min s`` with ``|f_t| <= mu f_n + s`` and fixed
+``sum f_n``, has ``s = 0`` exactly on a whole interval above mu_min whenever
+the optimum leaves contacts unloaded; deciding ``s <= tolerance`` there put
+the bisection up to ~4e-6 off.)
+
+Checked, not trusted.  A solve counts as *stable at mu* only when V >= 1/2
+and the returned forces themselves satisfy balance, ``f_n >= 0`` and the
+cones to ``accept_tolerance`` (absolute, forces of largest ``f_n = 1``).
+Clarabel's ``optimal_inaccurate`` solutions near mu_min typically violate
+the cones by ~1e-6 with V ~ 70 (measured at N = 128); counting them stable
+moved the bracket ~1e-7 below the exact mu_min, so they are rejected unless
+their violations are small.
+
+Certificate.  Each stable solve is repaired into exact forces: contacts
+below ``zero_force`` of the largest normal force are set to zero, negative
+round-off of f_n is clipped, and the balance residual this leaves (of the
+order of the solver tolerance) is removed by the least-norm correction on
+the remaining contacts (sparse LSQR).  The returned mu_min is the largest
+``||f_t||/f_n`` of the best repaired forces, checked by
+:func:`framework.balance.check_certificate`; the bisection's lower end is
+``info["mu_lower"]`` (a solver decision, not a proof).
+
+Bisection in the angle ``atan(mu)`` over ``[0, atan(mu_max)]`` to ``rtol``
+in mu: a stable solve moves ``hi`` to ``min(mu, own ratio)`` (a Dinkelbach
+jump).  A final centering step (:meth:`SOCPEstimator._center`) removes the
+solver noise from the certificate.  mu = 0 is tried first (normal
+forces alone); no stable solve at ``mu_max`` gives mu_min = inf (status
 "infeasible").
 
 cvxpy is imported inside :meth:`SOCPEstimator.mu_min`, so this module
@@ -19,11 +51,13 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 
 import numpy as np
+import scipy.sparse.linalg
 from pydantic import Field
 
-from framework.balance import balance_problem, check_certificate
+from framework.balance import BalanceProblem, balance_problem, check_certificate, friction_ratio
 from framework.interfaces import MuMinResult, Params, StabilityEstimator
 from framework.packing import ContactNetwork
 from framework.plugins import hookimpl
@@ -38,8 +72,41 @@ def _import_cvxpy():
     return cvxpy
 
 
+def repair_forces(prob: BalanceProblem, f: np.ndarray, zero_force: float, rounds: int = 4) -> np.ndarray:
+    """Exactly balancing forces near the solver's ``f = [f_n | f_t]``.
+
+    Contacts with ``f_n <= zero_force * max f_n`` are unloaded (both
+    components set to 0), and the balance residual is removed by the
+    least-norm correction over the loaded contacts (LSQR to machine
+    precision; the correction is of the order of the residual, ~solver
+    tolerance).  A contact that the correction pushes to ``f_n < 0`` is
+    unloaded too and the correction redone (at most ``rounds`` times; what
+    remains negative is left for the certificate check to report).
+    """
+    k = prob.k
+    fn, ft = f[:k].copy(), f[k:].copy()
+    off = fn <= zero_force * float(np.max(fn))
+    a = prob.matrix.tocsc()
+    for _ in range(rounds):
+        fn[off] = 0.0
+        ft[off] = 0.0
+        on = np.flatnonzero(~off)
+        sub = a[:, np.concatenate([on, k + on])]
+        x = np.concatenate([fn[on], ft[on]])
+        r = sub @ x
+        if np.any(r != 0.0):
+            x = x + scipy.sparse.linalg.lsqr(sub, -r, atol=1e-16, btol=1e-16, conlim=1e12,
+                                             iter_lim=20 * sub.shape[1])[0]
+        fn[on], ft[on] = x[:on.size], x[on.size:]
+        negative = fn < 0.0
+        if not negative[on].any():
+            break
+        off |= negative
+    return np.concatenate([fn, ft])
+
+
 class SOCPEstimator(StabilityEstimator):
-    """mu_min by bisection over second-order-cone feasibility problems."""
+    """mu_min by bisection over bounded second-order-cone programs (module docstring)."""
 
     name = "socp"
 
@@ -47,17 +114,15 @@ class SOCPEstimator(StabilityEstimator):
         rtol: float = Field(1e-8, ge=1e-12, le=0.1, description="relative bisection tolerance on mu_min")
         atol: float = Field(1e-12, ge=0.0, le=1e-3, description="absolute bisection tolerance on mu_min")
         mu_max: float = Field(1e6, gt=0.0, le=1e12, description="largest friction tried; above it mu_min = inf")
-        solver_tolerance: float = Field(1e-9, ge=1e-12, le=1e-4, description="clarabel gap/feasibility tolerance")
-        zero_force: float = Field(1e-9, ge=0.0, le=1e-6,
-                                  description="contacts below this fraction of max f_n count as unloaded")
-        slack_tolerance: float = Field(1e-6, ge=0.0, le=1e-3,
-                                       description="a solve with min slack below this (forces of mean 1) "
-                                                   "counts as stable at its mu")
-        polish_drop: float = Field(1e-6, ge=0.0, le=1e-2,
-                                   description="polish: contacts below this fraction of the largest force "
-                                               "are removed and the problem solved again")
-        polish_tolerance: float = Field(1e-10, ge=1e-12, le=1e-4, description="clarabel tolerance of the polish")
-        polish_rounds: int = Field(8, ge=0, le=50, description="most polish rounds (0: no polish)")
+        solver_tolerance: float = Field(1e-10, ge=1e-12, le=1e-4,
+                                        description="clarabel gap and feasibility tolerances")
+        accept_tolerance: float = Field(1e-8, ge=1e-12, le=1e-3,
+                                        description="a solve counts as stable only if its forces violate "
+                                                    "balance, f_n >= 0 and the cones by at most this "
+                                                    "(largest f_n = 1)")
+        zero_force: float = Field(1e-8, ge=0.0, le=1e-4,
+                                  description="repair: contacts below this fraction of the largest f_n "
+                                              "are unloaded")
 
     def mu_min(self, network: ContactNetwork) -> MuMinResult:
         cp = _import_cvxpy()
@@ -67,141 +132,136 @@ class SOCPEstimator(StabilityEstimator):
         k = prob.k
         fn, ft = cp.Variable(k), cp.Variable(k)
         mu = cp.Parameter(nonneg=True)
-        slack = cp.Variable()
-        # |f_t| <= mu f_n + s: the 2D second-order cone, shifted by the margin s;
-        # min s <= 0 iff stable at mu, and the optimum sits inside the cone
-        # with the largest margin (better conditioned than pure feasibility)
-        cons = [prob.matrix @ cp.hstack([fn, ft]) == 0, cp.sum(fn) == k, fn >= 0,
-                cp.abs(ft) <= mu * fn + slack]
-        problem = cp.Problem(cp.Minimize(slack), cons)
+        problem = cp.Problem(cp.Maximize(cp.sum(fn)),
+                             [prob.matrix @ cp.hstack([fn, ft]) == 0, fn >= 0, fn <= 1,
+                              cp.abs(ft) <= mu * fn])
         opts = dict(solver=cp.CLARABEL, tol_gap_abs=p.solver_tolerance, tol_gap_rel=p.solver_tolerance,
                     tol_feas=p.solver_tolerance,
                     # cvxpy's warm start of clarabel (on by default) stalls the interior
-                    # point near the boundary: 'optimal_inaccurate' with slack ~1e-4
+                    # point near the boundary
                     warm_start=False)
-        n_solves = n_failed = 0
+        counts = {"solves": 0, "solver_failures": 0, "rejected_inaccurate": 0}
 
-        def feasible(value):
-            nonlocal n_solves, n_failed
-            n_solves += 1
+        def stable(value):
+            """Repaired certificate forces if the network is stable at ``value``, else None."""
+            counts["solves"] += 1
             mu.value = value
             try:
-                problem.solve(**opts)
+                with warnings.catch_warnings():
+                    # "Solution may be inaccurate": such solves are judged by their
+                    # violations below and counted in info["rejected_inaccurate"]
+                    warnings.simplefilter("ignore", UserWarning)
+                    problem.solve(**opts)
             except cp.error.SolverError:
-                # clarabel gives up near the feasibility boundary: counted
-                # as not shown feasible (the bracket's upper end stays a
-                # certificate either way)
-                n_failed += 1
-                return None, math.inf
-            # slack <= 0 to the solver's tolerance: where the optimum must leave contacts
-            # unloaded, min slack is exactly 0 at every mu above mu_min, and an interior
-            # point returns it as +-tolerance (a strict test bisects to the wrong place)
-            if problem.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) and slack.value <= p.slack_tolerance:
-                f = np.concatenate([fn.value, ft.value])
-                return f, self._ratio(f, k)
-            return None, math.inf
+                counts["solver_failures"] += 1
+                return None
+            if problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or fn.value is None \
+                    or not problem.value >= 0.5:
+                return None
+            x, y = fn.value, ft.value
+            viol = max(float(np.max(np.abs(y) - value * x)), float(-np.min(x)),
+                       float(np.max(np.abs(prob.matrix @ np.concatenate([x, y])))))
+            if viol > p.accept_tolerance * max(1.0, float(np.max(x))):
+                counts["rejected_inaccurate"] += 1
+                return None
+            return repair_forces(prob, np.concatenate([x, y]), p.zero_force)
 
-        f_best, up = feasible(p.mu_max)
+        def ratio(f):
+            return friction_ratio(f[:k], f[k:])
+
         n_all = len(network.pairs)
+        f_best = stable(p.mu_max)
         if f_best is None:
             return MuMinResult(math.inf, np.zeros(n_all), np.zeros(n_all), "infeasible",
                                time.perf_counter() - t0, math.nan,
-                               {"solves": n_solves, "reason": f"no balancing forces with mu <= {p.mu_max}"})
-        lo = 0.0
-        f0, r0 = feasible(0.0)
+                               {**counts, "reason": f"no balancing forces with mu <= {p.mu_max}"})
+        best = ratio(f_best)
+        lo, hi = 0.0, min(p.mu_max, best)
+        f0 = stable(0.0)
         if f0 is not None:
-            f_best, up = f0, r0
-        else:
-            hi, best, f_last = up, up, f_best
-            while hi - lo > p.rtol * hi + p.atol:
-                mid = 0.5 * (lo + hi)
-                f, r = feasible(mid)
-                if f is None:
-                    lo = mid
-                    continue
-                f_last = f
-                if r < best:
-                    f_best, best = f, r
-                hi = min(r, mid)
-        n_polish = 0
-        if f0 is None:
-            # polish the last (lowest-mu) solve, keep whichever certificate is better
-            f_pol, n_polish = self._polish(cp, prob, f_last, hi, lo)
-            if self._ratio(f_pol, k) < self._ratio(f_best, k):
-                f_best = f_pol
-        fnf, ftf = prob.split(self._clean(f_best, k))
+            f0[k:] = 0.0  # stable without friction: the tangential forces are round-off
+            f_best, best, hi = repair_forces(prob, f0, p.zero_force), 0.0, 0.0
+        # bisection in the angle phi = atan(mu): ~log2(pi / (2 rtol phi*)) solves from
+        # [0, atan(mu_max)], against ~log2(mu_max / (rtol mu*)) in mu itself
+        while hi - lo > p.rtol * hi + p.atol:
+            mid = math.tan(0.5 * (math.atan(lo) + math.atan(hi)))
+            if not lo < mid < hi:
+                break
+            f = stable(mid)
+            if f is None:
+                lo = mid
+                continue
+            r = ratio(f)
+            if r < best:
+                f_best, best = f, r
+            hi = min(mid, r)
+        n_center = 0
+        if best > lo * (1.0 + 10.0 * p.rtol) + 10.0 * p.atol:
+            f_c, n_center = self._center(cp, prob, stable, lo, best)
+            if f_c is not None and ratio(f_c) < best:
+                f_best, best = f_c, ratio(f_c)
+        counts["centering_solves"] = n_center
+        fnf, ftf = prob.split(f_best)
         total = float(np.sum(fnf))
         fnf, ftf = fnf / total, ftf / total
         cert = check_certificate(network, fnf, ftf)
         return MuMinResult(cert.max_ratio, fnf, ftf, "optimal", time.perf_counter() - t0, cert.residual,
-                           {"solves": n_solves, "solver_failures": n_failed, "mu_lower": lo,
-                            "polish_solves": n_polish})
+                           {**counts, "mu_lower": lo})
 
-    def _polish(self, cp, prob, f, mu_hi, mu_lo):
-        """Certificate polish, a Dinkelbach iteration on a reduced problem.
+    def _center(self, cp, prob, stable, lo, best):
+        """A certificate with a margin: forces strictly inside every cone.
 
-        Interior-point solutions carry forces ~solver tolerance on contacts
-        that the optimum leaves unloaded; their |f_t|/f_n is noise (a cone
-        violation of ~tolerance on a contact with f_n ~ 1e-6 is a ratio
-        error of order one), and those contacts make ``min slack`` exactly 0
-        above mu_min, which an interior point resolves badly.  So contacts
-        whose force is below ``polish_drop`` of the largest are set to
-        exactly zero, and the problem without them is solved at the current
-        certificate's own ratio (tolerance ``polish_tolerance``): a negative
-        slack gives forces with a smaller ratio, which become the next
-        certificate (newly small contacts are dropped too).  Stops when the
-        ratio no longer falls; a round only ever replaces the certificate by
-        a better one, so the result is still a certificate.
+        The bisection's certificates carry the solver's noise, ~tolerance /
+        f_n on each contact, which dominates on lightly loaded contacts
+        near their cone.  Just above the lower end ``lo``, at ``mu_c``, the
+        support P of a stable solve (contacts above ``cut`` of the largest
+        f_n) is kept and ``max t`` is solved with ``||f_t|| + t <= mu_c f_n``
+        on P (``sum f_n = |P|``, nothing off P).  A positive margin t
+        survives the repair, so the repaired forces have ratio <= mu_c.
+        ``mu_c`` steps up from ``lo (1 + 1e-8)`` by factors of 10 in the
+        offset, P is cut harder when the margin is not positive (contacts
+        that must be unloaded at mu_c would pin t to 0), and only a better
+        certificate than ``best`` is returned.  Returns ``(forces or None,
+        solves)``.
         """
         p, k = self.params, prob.k
-        best, best_r = f, self._ratio(f, k)
-        n = 0
-        removed = np.zeros(k, dtype=bool)
-        mu_j = max(mu_hi, 0.0)
-        for _ in range(p.polish_rounds):
-            mag = np.hypot(best[:k], best[k:])
-            removed |= mag <= p.polish_drop * float(np.max(mag))
-            keep = np.flatnonzero(~removed)
-            fn, ft = cp.Variable(keep.size), cp.Variable(keep.size)
-            slack = cp.Variable()
-            sub = prob.matrix[:, np.concatenate([keep, k + keep])]
-            cons = [sub @ cp.hstack([fn, ft]) == 0, cp.sum(fn) == k, fn >= 0,
-                    cp.abs(ft) <= mu_j * fn + slack]
-            problem = cp.Problem(cp.Minimize(slack), cons)
+        n, f_best, r_best = 0, None, best
+        for rel in (1e-8, 1e-7, 1e-6, 1e-5):
+            mu_c = lo * (1.0 + rel) + p.atol
+            if mu_c >= r_best:
+                break
             n += 1
-            try:
-                problem.solve(solver=cp.CLARABEL, tol_gap_abs=p.polish_tolerance,
-                              tol_gap_rel=p.polish_tolerance, tol_feas=p.polish_tolerance,
-                              warm_start=False)
-            except cp.error.SolverError:
-                break
-            if problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or fn.value is None:
-                break
-            cand = np.zeros(2 * k)
-            cand[keep], cand[k + keep] = fn.value, ft.value
-            r = self._ratio(cand, k)
-            if not r < best_r * (1.0 - 1e-12):
-                break
-            best, best_r = cand, r
-            mu_j = r
-        return best, n
-
-    def _clean(self, f, k):
-        fn, ft = f[:k].copy(), f[k:].copy()
-        scale = max(float(np.max(fn)), 0.0)
-        off = (np.abs(fn) <= self.params.zero_force * scale) & (np.abs(ft) <= self.params.zero_force * scale)
-        fn[off] = 0.0
-        ft[off] = 0.0
-        return np.concatenate([np.maximum(fn, 0.0), ft])
-
-    def _ratio(self, f, k):
-        fc = self._clean(f, k)
-        fn, ft = fc[:k], np.abs(fc[k:])
-        loaded = (fn > 0) | (ft > 0)
-        if not loaded.any():
-            return 0.0
-        with np.errstate(divide="ignore"):
-            return float(np.max(np.where(fn[loaded] > 0, ft[loaded] / np.where(fn[loaded] > 0, fn[loaded], 1.0), np.inf)))
+            f = stable(mu_c)
+            if f is None:
+                continue
+            for cut in (p.zero_force, 1e-6, 1e-4):
+                keep = np.flatnonzero(f[:k] > cut * float(np.max(f[:k])))
+                fn, ft, t = cp.Variable(keep.size), cp.Variable(keep.size), cp.Variable()
+                sub = prob.matrix[:, np.concatenate([keep, k + keep])]
+                problem = cp.Problem(cp.Maximize(t), [sub @ cp.hstack([fn, ft]) == 0, cp.sum(fn) == keep.size,
+                                                      fn >= 0, t <= 1, cp.abs(ft) + t <= mu_c * fn])
+                n += 1
+                try:
+                    with warnings.catch_warnings():
+                        warnings.simplefilter("ignore", UserWarning)
+                        problem.solve(solver=cp.CLARABEL, tol_gap_abs=p.solver_tolerance,
+                                      tol_gap_rel=p.solver_tolerance, tol_feas=p.solver_tolerance,
+                                      warm_start=False)
+                except cp.error.SolverError:
+                    continue
+                if problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or t.value is None \
+                        or not t.value > 0.0:
+                    continue
+                # judged by the repaired forces alone (an exact certificate whatever the status)
+                g = np.zeros(2 * k)
+                g[keep], g[k + keep] = fn.value, ft.value
+                g = repair_forces(prob, g, p.zero_force)
+                r = friction_ratio(g[:k], g[k:])
+                if r < r_best:
+                    f_best, r_best = g, r
+                if r <= mu_c:
+                    return f_best, n
+        return f_best, n
 
 
 @hookimpl
