@@ -3,9 +3,9 @@
 Self-made packings (tests/packing_factory.py, nothing saved): an isostatic
 jamming-onset packing for N = 30 and 128 (an overcompressed one at
 phi = 0.86 for N = 1024), with backbone contacts deleted to order m, so that
-mu_min > 0.  "previous default" is the lp estimator as it was before the
-edge-form backend (cone rows, warm dual simplex everywhere): the same code
-path, kept as ``backend = "highs_warm"``.  The baseline is plain HiGHS bisection with cold
+mu_min > 0.  "previous default" is the lp estimator with HiGHS's default
+dual steepest-edge pricing (``pricing = "steepest_edge"``), the default
+before devex pricing.  The baseline is plain HiGHS bisection with cold
 scipy.optimize.linprog solves.  Median of >= 3 repeats; numba compiled
 before timing.  Run one process on one core:
 
@@ -30,8 +30,7 @@ from plugins.stability.socp import SOCPEstimator  # noqa: E402
 ESTIMATORS = {
     "baseline (bisection, cold linprog)": lambda: LPEstimator({"method": "bisection", "backend": "linprog"}),
     "lp newton (default: auto backend)": lambda: LPEstimator(),
-    "lp newton, cone rows (previous default)": lambda: LPEstimator({"backend": "highs_warm",
-                                                                    "ipm_min_contacts": 10 ** 9}),
+    "lp newton, steepest-edge pricing (previous default)": lambda: LPEstimator({"pricing": "steepest_edge"}),
     "lp newton, edge form + IPM far jumps": lambda: LPEstimator({"backend": "highs_edge", "ipm_min_contacts": 0}),
     "lp bisection (warm HiGHS)": lambda: LPEstimator({"method": "bisection"}),
     "socp (clarabel)": lambda: SOCPEstimator(),
@@ -40,6 +39,7 @@ ESTIMATORS = {
 
 
 def networks(n, ms, seed=0):
+    """(m, network) for each m, from one packing of ``seed``."""
     p = jammed_onset_packing(n, seed) if n <= 128 else random_packing(n, 0.86, seed)
     net = network(p, 3)
     return [(m, order_m_network(net, m, seed=m, min_contacts=2)) for m in ms]
@@ -59,13 +59,15 @@ def main():
     ap.add_argument("--n", type=int, nargs="+", default=[30, 128, 1024])
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--skip", nargs="*", default=[], help="estimator labels to skip (substring)")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0], help="packing seeds")
     args = ap.parse_args()
     warm = networks(30, [1])[0][1]
     MonteCarloEstimator({"n_moves": 10}).mu_min(warm)  # numba compile / cache load, untimed
     for n in args.n:
         ms = (1, 2, 4) if n <= 128 else (4,)
-        for m, net in networks(n, ms):
-            print(f"\nN = {n}, m = {net.saddle_order} (asked {m}), N' = {net.n_prime}, N_c = {net.n_contacts}")
+        for seed, (m, net) in ((s, mn) for s in args.seeds for mn in networks(n, ms, s)):
+            print(f"\nN = {n}, seed {seed}, m = {net.saddle_order} (asked {m}), N' = {net.n_prime}, "
+                  f"N_c = {net.n_contacts}")
             base = None
             for label, make in ESTIMATORS.items():
                 if any(s in label for s in args.skip):

@@ -203,7 +203,7 @@ class WarmConeModel(_HighsConeModel):
 
     name = "highs_warm"
 
-    def __init__(self, prob: BalanceProblem, tol: float):
+    def __init__(self, prob: BalanceProblem, tol: float, pricing: str = "devex"):
         mod, highs_cls = _highs_core()
         k = prob.k
         self.prob, self.k, self.tol = prob, k, tol
@@ -225,6 +225,12 @@ class WarmConeModel(_HighsConeModel):
         lp.row_lower_ = np.concatenate([np.zeros(r), [float(k)], np.full(2 * k, -inf)])
         lp.row_upper_ = np.concatenate([np.zeros(r), [float(k)], np.zeros(2 * k)])
         h = _silent_highs(highs_cls, lp, tol)
+        if pricing == "devex":
+            # Devex dual pricing, no presolve: each angle changes 4k coefficients, after
+            # which HiGHS's default (dual steepest edge) recomputes its edge weights; the
+            # warm re-solves are measured 1.1-1.3x faster so (docs/stability.md)
+            h.setOptionValue("simplex_dual_edge_weight_strategy", 1)
+            h.setOptionValue("presolve", "off")
         self._h, self._mod = h, mod
         self._rows_plus = r + 1 + np.arange(k)
         self._rows_minus = r + 1 + k + np.arange(k)
@@ -360,12 +366,13 @@ class EdgeConeModel(_HighsConeModel):
         return ConeSolve(phi, objective, f, d)
 
 
-def cone_model(prob: BalanceProblem, tol: float, backend: str):
+def cone_model(prob: BalanceProblem, tol: float, backend: str, pricing: str = "devex"):
     """The model for ``backend`` ("highs_edge", "highs_warm", "linprog" or "auto" =
     highs_warm when a HiGHS binding is importable, else linprog; the estimator
-    picks highs_edge itself for large networks)."""
+    picks highs_edge itself for large networks).  ``pricing`` ("devex" or
+    "steepest_edge", HiGHS's default) applies to highs_warm."""
     if backend == "linprog" or (backend == "auto" and not warm_backend_available()):
         return LinprogConeModel(prob, tol)
     if backend == "highs_edge":
         return EdgeConeModel(prob, tol)
-    return WarmConeModel(prob, tol)
+    return WarmConeModel(prob, tol, pricing)

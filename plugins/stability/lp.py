@@ -114,6 +114,9 @@ class LPEstimator(StabilityEstimator):
                                     "the first LP, and any LP whose angle is more than ipm_jump from the last "
                                     "one, by interior point with crossover instead of warm dual simplex")
         ipm_jump: float = Field(0.01, ge=0.0, description="angle jump (radians) above which an LP counts as far")
+        pricing: Literal["devex", "steepest_edge"] = Field(
+            "devex", description="highs_warm: HiGHS dual simplex pricing (devex without presolve, or "
+                                 "HiGHS's default dual steepest edge)")
         rtol: float = Field(1e-8, ge=1e-13, le=0.1, description="relative tolerance on mu_min")
         atol: float = Field(1e-12, ge=0.0, le=1e-3, description="absolute tolerance on mu_min")
         lp_tolerance: float = Field(1e-10, ge=1e-12, le=1e-6,
@@ -128,7 +131,7 @@ class LPEstimator(StabilityEstimator):
         backend = self.params.backend
         if backend == "auto" and prob.k >= self.params.ipm_min_contacts:
             backend = "highs_edge"
-        model = cone_model(prob, self.params.lp_tolerance, backend)
+        model = cone_model(prob, self.params.lp_tolerance, backend, self.params.pricing)
         status, f, lo, info = self._solve(model)
         info = {**info, "lp_solves": model.n_solves, "backend": model.name,
                 "ipm_solves": getattr(model, "n_ipm", 0),
