@@ -45,6 +45,7 @@ import numpy as np
 import scipy.linalg
 import scipy.sparse
 import scipy.sparse.csgraph
+import scipy.sparse.linalg
 
 from framework.packing import ContactNetwork
 
@@ -291,3 +292,40 @@ def check_certificate(network: ContactNetwork, f_n: np.ndarray, f_t: np.ndarray,
                        max_ratio=friction_ratio(bfn, bft, zero_tol),
                        max_fn=fmax,
                        n_unloaded=int(unloaded_mask(bfn, bft, zero_tol).sum()))
+
+
+def repair_certificate(prob: BalanceProblem, f: np.ndarray, zero_force: float,
+                       drop_negative_below: float = 1e-6, rounds: int = 4) -> np.ndarray:
+    """Exactly balancing forces near an approximate solution ``f = [f_n | f_t]``
+    (backbone order), for estimators whose forces carry solver or search noise.
+
+    Contacts with ``f_n <= zero_force * max f_n`` and ``|f_t| <=
+    drop_negative_below * max f_n`` are unloaded (both components set to 0), and the balance residual is removed by the
+    least-norm correction over the loaded contacts (sparse LSQR to machine
+    precision; the correction is of the order of the residual).  A contact
+    left with ``f_n < 0`` and a force below ``drop_negative_below * max f_n``
+    is unloaded too and the correction redone, at most ``rounds`` times;
+    larger negative normal forces are left for :func:`check_certificate` to
+    report (the forces then prove nothing).
+    """
+    k = prob.k
+    fn, ft = f[:k].copy(), f[k:].copy()
+    scale = float(np.max(fn))
+    off = (fn <= zero_force * scale) & (np.abs(ft) <= drop_negative_below * scale)
+    a = prob.matrix.tocsc()
+    for _ in range(rounds):
+        fn[off] = 0.0
+        ft[off] = 0.0
+        on = np.flatnonzero(~off)
+        sub = a[:, np.concatenate([on, k + on])]
+        x = np.concatenate([fn[on], ft[on]])
+        r = sub @ x
+        if np.any(r != 0.0):
+            x = x + scipy.sparse.linalg.lsqr(sub, -r, atol=1e-16, btol=1e-16, conlim=1e12,
+                                             iter_lim=20 * sub.shape[1])[0]
+        fn[on], ft[on] = x[:on.size], x[on.size:]
+        drop = (fn < 0.0) & (np.maximum(-fn, np.abs(ft)) <= drop_negative_below * scale) & ~off
+        if not drop.any():
+            break
+        off |= drop
+    return np.concatenate([fn, ft])

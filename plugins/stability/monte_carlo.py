@@ -35,8 +35,10 @@ The search.
   ``path_memory``) with its own step size.
 * Every trial's true max angle over loaded contacts (above ``zero_force``
   x max f_n) is checked and the best trial kept.  Its round-off is removed by
-  one sparse LSQR with unloaded contacts held at zero; the answer is the
-  largest |f_t|/f_n of the returned forces, recomputed by
+  :func:`framework.balance.repair_certificate` (sparse LSQR with unloaded
+  contacts held at zero; contacts the search left at f_n < 0 within 1e-6 of
+  max f_n are unloaded too); the answer is the largest |f_t|/f_n of the
+  returned forces, recomputed by
   :func:`framework.balance.check_certificate` (an upper bound).
   ``mu_min = inf`` when no state with all ``f_n >= 0`` was found.
 
@@ -59,15 +61,12 @@ from typing import Literal
 import numba
 import numpy as np
 import scipy.linalg
-import scipy.sparse
-import scipy.sparse.linalg
 from pydantic import Field
 
-from framework.balance import balance_problem, check_certificate
+from framework.balance import balance_problem, check_certificate, repair_certificate
 from framework.interfaces import MuMinResult, Params, StabilityEstimator
 from framework.packing import ContactNetwork
 from framework.plugins import hookimpl
-from plugins.stability.lp import clean_forces
 
 N_STAGES = 256
 
@@ -111,6 +110,30 @@ def _eval(f, direction, s, k, cphi, sphi, beta, use_lse, zero_force, trial):
     if use_lse:
         return m + math.log(acc) / beta, th_max
     return m, th_max
+
+
+@numba.njit(cache=True)
+def _worst(f, k, cphi, sphi, opened):
+    """The loaded contact with the largest cone violation ``|f_t| cos phi - f_n sin phi``."""
+    worst, v_max = -1, -np.inf
+    for c in range(k):
+        if opened[c]:
+            continue
+        v = abs(f[k + c]) * cphi - f[c] * sphi
+        if v > v_max:
+            v_max, worst = v, c
+    return worst
+
+
+@numba.njit(cache=True)
+def _downdate(pm, row):
+    """``pm -= row row^T`` (the projector loses one orthonormal direction)."""
+    n = row.size
+    for a in range(n):
+        ra = row[a]
+        if ra != 0.0:
+            for b in range(n):
+                pm[a, b] -= ra * row[b]
 
 
 @numba.njit(cache=True)
@@ -178,10 +201,13 @@ def _opening_shift(bt, d_act, f, c, k, shift):
 @numba.njit(cache=True)
 def mc_search(f0, bt_full, n_moves, restarts, seed, step_start, step_min, expand,
               sharpness_start, sharpness_end, use_lse, path_fraction, path_memory, zero_force,
-              open_below, gap_start, gap_end):
+              open_below, gap_start, gap_end, p_full, targeted_fraction, targeted_always):
     """Null-space random search.
 
-    ``bt_full``: (d, n) null-space basis rows.  Returns (best forces, best
+    ``bt_full``: (d, n) null-space basis rows; ``p_full``: the (n, n)
+    projector ``bt^T bt`` onto the null space, for targeted moves (a 0 x 0
+    array when ``targeted_fraction`` is 0), made only while no state with all
+    f_n > 0 has been found unless ``targeted_always``.  Returns (best forces, best
     max angle, accepted moves, moves with a new best, contacts unloaded)."""
     np.random.seed(seed)
     d, n = bt_full.shape
@@ -198,6 +224,9 @@ def mc_search(f0, bt_full, n_moves, restarts, seed, step_start, step_min, expand
     if d == 0:
         return best, best_th, accepted, improved, n_opened
     bt = bt_full.copy()
+    targeted = targeted_fraction > 0.0 and p_full.shape[0] == n
+    pm = p_full.copy() if targeted else p_full
+    sigma_t = np.empty(n)
     shrink = expand ** -0.25
     sigma = np.empty(d)
     path = np.zeros(n)
@@ -212,6 +241,9 @@ def mc_search(f0, bt_full, n_moves, restarts, seed, step_start, step_min, expand
         if rst > 0:
             cur[:] = best
         bt[:, :] = bt_full
+        if targeted:
+            pm[:, :] = p_full
+            sigma_t[:] = step_start
         d_act = d
         opened[:] = False
         last_try[:] = np.inf
@@ -238,9 +270,22 @@ def mc_search(f0, bt_full, n_moves, restarts, seed, step_start, step_min, expand
             if d_act == 0:
                 break
             along_path = path_norm > 0.0 and np.random.random() < path_fraction
+            col = -1
+            if not along_path and targeted and (targeted_always or best_th >= 0.5 * math.pi) \
+                    and np.random.random() < targeted_fraction:
+                # targeted move: the balanced change closest to changing one force
+                # component of the most violating contact, P e_col / |P e_col|
+                c_w = _worst(cur, k, cphi, sphi, opened)
+                if c_w >= 0:
+                    col = c_w if np.random.random() < 0.5 else k + c_w
+                    if pm[col, col] <= 1e-12:
+                        col = -1
             if along_path:
                 direction = path
                 s = sigma_path * np.random.standard_normal() / path_norm
+            elif col >= 0:
+                direction = pm[col]
+                s = sigma_t[col] * np.random.standard_normal() / math.sqrt(pm[col, col])
             else:
                 j = np.random.randint(d_act)
                 direction = bt[j]
@@ -260,10 +305,14 @@ def mc_search(f0, bt_full, n_moves, restarts, seed, step_start, step_min, expand
                 accepted += 1
                 if along_path:
                     sigma_path *= expand
+                elif col >= 0:
+                    sigma_t[col] *= expand
                 else:
                     sigma[j] *= expand
             elif along_path:
                 sigma_path = max(sigma_path * shrink, step_min)
+            elif col >= 0:
+                sigma_t[col] = max(sigma_t[col] * shrink, step_min)
             else:
                 sigma[j] = max(sigma[j] * shrink, step_min)
             if th < best_th:
@@ -299,14 +348,16 @@ def mc_search(f0, bt_full, n_moves, restarts, seed, step_start, step_min, expand
             s_cur = s_new
             opened[c] = True
             n_opened += 1
-            for col in (c, k + c):
+            for dcol in (c, k + c):
                 if d_act == 0:
                     break
                 nrm = 0.0
                 for r in range(d_act):
-                    nrm += bt[r, col] ** 2
+                    nrm += bt[r, dcol] ** 2
                 if nrm > 1e-24:
-                    _householder_drop(bt, d_act, col)
+                    _householder_drop(bt, d_act, dcol)
+                    if targeted:
+                        _downdate(pm, bt[d_act - 1])
                     d_act -= 1
             path[:] = 0.0
             path_norm = 0.0
@@ -329,29 +380,6 @@ def null_space_qr(aug: np.ndarray) -> np.ndarray:
     tol = max(aug.shape) * np.finfo(np.float64).eps * (diag[0] if diag.size else 0.0)
     rank = int(np.sum(diag > tol))
     return np.ascontiguousarray(q[:, rank:].T)
-
-
-def _rebalance(prob, f: np.ndarray, zero_force: float) -> np.ndarray:
-    """Remove the round-off the search accumulated (moves, unloading rotations):
-    the smallest change of the loaded contacts' forces (sparse LSQR) that
-    restores ``A f = 0`` and ``sum f_n = k``, with unloaded contacts held at zero."""
-    k = prob.k
-    f = f.copy()
-    fn, ft = f[:k], f[k:]
-    off = np.maximum(np.abs(fn), np.abs(ft)) <= zero_force * max(float(np.max(fn)), 0.0)
-    f[:k][off] = 0.0
-    f[k:][off] = 0.0
-    keep = np.flatnonzero(~np.concatenate([off, off]))
-    aug = scipy.sparse.vstack([prob.matrix, scipy.sparse.csr_matrix(
-        np.concatenate([np.ones(k), np.zeros(k)])[None, :])]).tocsc()
-    rhs = np.zeros(aug.shape[0])
-    rhs[-1] = float(k)
-    sub = aug[:, keep]
-    res = rhs - aug @ f
-    if np.max(np.abs(res)) > 0.0:
-        dx = scipy.sparse.linalg.lsqr(sub, res, atol=1e-15, btol=1e-15, iter_lim=10 * sub.shape[1])[0]
-        f[keep] += dx
-    return f
 
 
 class MonteCarloEstimator(StabilityEstimator):
@@ -387,6 +415,15 @@ class MonteCarloEstimator(StabilityEstimator):
                                         description="the surrogate's cone angle is (1 - gap) x the best angle "
                                                     "so far; gap at the start of each restart")
         target_gap_end: float = Field(1e-6, gt=0.0, lt=1.0, description="gap at the end of each restart")
+        targeted_fraction: float = Field(
+            0.5, ge=0.0, le=1.0,
+            description="share of moves along P e (P the null-space projector, e one force component of "
+                        "the contact with the largest cone violation): the balanced change closest to "
+                        "changing that force alone; 0 gives the plain random basis moves")
+        targeted_phase: Literal["feasibility", "always"] = Field(
+            "feasibility", description="targeted moves only until a state with all f_n > 0 is found "
+                                       "(they make N = 1024 feasible; afterwards they measured no better), "
+                                       "or throughout")
         max_unknowns: int = Field(20000, ge=2, le=10**6,
                                   description="refuse larger problems (dense null space, memory 8 n^2 bytes)")
 
@@ -411,13 +448,14 @@ class MonteCarloEstimator(StabilityEstimator):
                                time.perf_counter() - t0, math.nan,
                                {"reason": "no balanced forces with sum f_n > 0 exist"})
         bt = null_space_qr(aug)
+        pm = bt.T @ bt if p.targeted_fraction > 0.0 else np.zeros((0, 0))
         t_basis = time.perf_counter() - t0
         best, best_th, accepted, improved, n_opened = mc_search(
             f0, bt, p.n_moves, p.restarts, p.seed, p.step_start, p.step_min, p.expand,
             p.sharpness_start, p.sharpness_end, p.surrogate == "lse", p.path_fraction, p.path_memory,
-            p.zero_force, p.unload_below, p.target_gap_start, p.target_gap_end)
-        best = _rebalance(prob, best, p.zero_force)
-        best = clean_forces(best, k, p.zero_force)
+            p.zero_force, p.unload_below, p.target_gap_start, p.target_gap_end, pm, p.targeted_fraction,
+            p.targeted_phase == "always")
+        best = repair_certificate(prob, best, p.zero_force)
         fn, ft = prob.split(best)
         total = float(np.sum(fn))
         fn, ft = fn / total, ft / total

@@ -33,7 +33,7 @@ below ``zero_force`` of the largest normal force are set to zero, negative
 round-off of f_n is clipped, and the balance residual this leaves (of the
 order of the solver tolerance) is removed by the least-norm correction on
 the remaining contacts (sparse LSQR).  The returned mu_min is the largest
-``||f_t||/f_n`` of the best repaired forces, checked by
+``||f_t||/f_n`` of the best repaired forces (:func:`framework.balance.repair_certificate`), checked by
 :func:`framework.balance.check_certificate`; the bisection's lower end is
 ``info["mu_lower"]`` (a solver decision, not a proof).
 
@@ -54,10 +54,9 @@ import time
 import warnings
 
 import numpy as np
-import scipy.sparse.linalg
 from pydantic import Field
 
-from framework.balance import BalanceProblem, balance_problem, check_certificate, friction_ratio
+from framework.balance import balance_problem, check_certificate, friction_ratio, repair_certificate
 from framework.interfaces import MuMinResult, Params, StabilityEstimator
 from framework.packing import ContactNetwork
 from framework.plugins import hookimpl
@@ -70,39 +69,6 @@ def _import_cvxpy():
         raise ImportError("the 'socp' stability estimator needs cvxpy and clarabel: "
                           "pip install 'frictional-families[socp]'") from exc
     return cvxpy
-
-
-def repair_forces(prob: BalanceProblem, f: np.ndarray, zero_force: float, rounds: int = 4) -> np.ndarray:
-    """Exactly balancing forces near the solver's ``f = [f_n | f_t]``.
-
-    Contacts with ``f_n <= zero_force * max f_n`` are unloaded (both
-    components set to 0), and the balance residual is removed by the
-    least-norm correction over the loaded contacts (LSQR to machine
-    precision; the correction is of the order of the residual, ~solver
-    tolerance).  A contact that the correction pushes to ``f_n < 0`` is
-    unloaded too and the correction redone (at most ``rounds`` times; what
-    remains negative is left for the certificate check to report).
-    """
-    k = prob.k
-    fn, ft = f[:k].copy(), f[k:].copy()
-    off = fn <= zero_force * float(np.max(fn))
-    a = prob.matrix.tocsc()
-    for _ in range(rounds):
-        fn[off] = 0.0
-        ft[off] = 0.0
-        on = np.flatnonzero(~off)
-        sub = a[:, np.concatenate([on, k + on])]
-        x = np.concatenate([fn[on], ft[on]])
-        r = sub @ x
-        if np.any(r != 0.0):
-            x = x + scipy.sparse.linalg.lsqr(sub, -r, atol=1e-16, btol=1e-16, conlim=1e12,
-                                             iter_lim=20 * sub.shape[1])[0]
-        fn[on], ft[on] = x[:on.size], x[on.size:]
-        negative = fn < 0.0
-        if not negative[on].any():
-            break
-        off |= negative
-    return np.concatenate([fn, ft])
 
 
 class SOCPEstimator(StabilityEstimator):
@@ -164,7 +130,7 @@ class SOCPEstimator(StabilityEstimator):
             if viol > p.accept_tolerance * max(1.0, float(np.max(x))):
                 counts["rejected_inaccurate"] += 1
                 return None
-            return repair_forces(prob, np.concatenate([x, y]), p.zero_force)
+            return repair_certificate(prob, np.concatenate([x, y]), p.zero_force)
 
         def ratio(f):
             return friction_ratio(f[:k], f[k:])
@@ -180,7 +146,7 @@ class SOCPEstimator(StabilityEstimator):
         f0 = stable(0.0)
         if f0 is not None:
             f0[k:] = 0.0  # stable without friction: the tangential forces are round-off
-            f_best, best, hi = repair_forces(prob, f0, p.zero_force), 0.0, 0.0
+            f_best, best, hi = repair_certificate(prob, f0, p.zero_force), 0.0, 0.0
         # bisection in the angle phi = atan(mu): ~log2(pi / (2 rtol phi*)) solves from
         # [0, atan(mu_max)], against ~log2(mu_max / (rtol mu*)) in mu itself
         while hi - lo > p.rtol * hi + p.atol:
@@ -255,7 +221,7 @@ class SOCPEstimator(StabilityEstimator):
                 # judged by the repaired forces alone (an exact certificate whatever the status)
                 g = np.zeros(2 * k)
                 g[keep], g[k + keep] = fn.value, ft.value
-                g = repair_forces(prob, g, p.zero_force)
+                g = repair_certificate(prob, g, p.zero_force)
                 r = friction_ratio(g[:k], g[k:])
                 if r < r_best:
                     f_best, r_best = g, r
