@@ -48,6 +48,22 @@ def q2_phi(store, experiment, cfg, path):
     return save(fig, path)
 
 
+def _short_labels(settings: list[dict]) -> list[str]:
+    """Legend labels for benchmark settings: for settings of the form
+    ``{"estimator": name, "params": {...}}``, the name and only the params
+    that differ between settings of the same name; else the stored label."""
+    out = []
+    for st in settings:
+        name, params = st.get("estimator"), st.get("params")
+        if name is None or not isinstance(params, dict):
+            out.append(str(st.get("label", "?"))[:60])
+            continue
+        same = [o["params"] for o in settings if o.get("estimator") == name and isinstance(o.get("params"), dict)]
+        differ = sorted(k for k in params if any(o.get(k) != params[k] for o in same))
+        out.append(" ".join([name] + [f"{k}={params[k]}" for k in differ]))
+    return out
+
+
 def tradeoff(store, experiment, cfg, path):
     """Speed against accuracy: mean seconds and mean error against the
     reference of every setting in a ``benchmarks`` table of one experiment."""
@@ -60,18 +76,19 @@ def tradeoff(store, experiment, cfg, path):
     fig, ax = figure()
     nonzero = [r.error for r in rows if r.error]
     floor = min(nonzero) / 10 if nonzero else 1e-12
+    labels = _short_labels([r.setting for r in rows])
     for k, r in enumerate(rows):
         exact = not r.error
         # an error of exactly zero (the reference, or a setting that reproduced it
         # bit for bit) is drawn as a down-triangle on the floor of the axis
         ax.scatter([r.seconds], [floor if exact else r.error], marker="v" if exact else "o", color=f"C{k % 10}",
-                   label=(r.setting.get("label", r.subject)[:60] + (" (error 0)" if exact else "")))
+                   label=labels[k] + (" (error 0)" if exact else ""))
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel("seconds per evaluation")
     ax.set_ylabel("mean |error| against the reference")
     ax.set_title(f"{experiment.name}: speed and accuracy")
-    ax.legend(fontsize=6)
+    ax.legend(fontsize=7)
     return save(fig, path)
 
 

@@ -195,3 +195,13 @@ def test_frictional_ensemble_runs_from_yaml_and_stores_friction(db_url, write_ya
     obs = {(o.observable, o.parameters): o.value for o in store.observables(exp.id)}
     assert obs[("sliding_fraction", json.dumps({"mu": float("inf"), "n": 8}))] == 0.0  # mu = inf never slides
     assert all(r.angles is not None and r.history is not None for r in rows)
+
+
+def test_tradeoff_legend_names_only_the_differing_params():
+    from framework.plotting import _short_labels
+    settings = [{"estimator": "lp", "params": {"rtol": 1e-8}, "label": "lp:{...}"},
+                {"estimator": "monte_carlo", "params": {"n_moves": 1000, "restarts": 4, "seed": 0}},
+                {"estimator": "monte_carlo", "params": {"n_moves": 10000, "restarts": 4, "seed": 0}},
+                {"label": "fire dt 0.1"}]
+    assert _short_labels(settings) == ["lp", "monte_carlo n_moves=1000", "monte_carlo n_moves=10000",
+                                       "fire dt 0.1"]
