@@ -240,7 +240,8 @@ class MuMinResult:
 
     ``f_n``/``f_t`` are the contact forces that achieve ``mu_min`` (ordered
     like ``network.pairs``); ``residual`` is the largest balance residual of
-    that certificate relative to the largest normal force.
+    that certificate relative to the largest normal force; ``params`` are
+    the estimator's parameters (JSON-ready) and ``info`` its own counters.
     """
 
     mu_min: float
@@ -250,6 +251,7 @@ class MuMinResult:
     seconds: float
     residual: float
     info: dict = field(default_factory=dict)
+    params: dict = field(default_factory=dict)
 
 
 class StabilityEstimator(Plugin):
@@ -258,6 +260,12 @@ class StabilityEstimator(Plugin):
     A network that no forces balance at any mu has ``mu_min = inf``."""
 
     kind = "stability"
+
+    def result(self, mu_min: float, f_n: np.ndarray, f_t: np.ndarray, status: str, seconds: float,
+               residual: float, info: dict) -> MuMinResult:
+        """A :class:`MuMinResult` carrying this estimator's parameters."""
+        return MuMinResult(mu_min, f_n, f_t, status, seconds, residual, info,
+                           self.params.model_dump(mode="json"))
 
     @abstractmethod
     def mu_min(self, network: ContactNetwork) -> MuMinResult:

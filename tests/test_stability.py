@@ -341,3 +341,11 @@ def test_mu_min_prints_nothing(networks30, capfd):
     LP({"backend": "linprog"}).mu_min(net)
     out, _ = capfd.readouterr()
     assert out == ""
+
+
+def test_results_carry_the_estimators_parameters(networks30):
+    net = networks30[1]
+    for est in (LP({"rtol": 1e-7}), MC({"n_moves": 100, "seed": 3})):
+        r = est.mu_min(net)
+        assert r.params == est.params.model_dump(mode="json")
+    assert LP({"rtol": 1e-7}).mu_min(net).params["rtol"] == 1e-7

@@ -138,13 +138,13 @@ class LPEstimator(StabilityEstimator):
                 "mu_lower": math.tan(lo) if lo < HALF_PI else math.inf}
         n_all = len(network.pairs)
         if f is None:
-            return MuMinResult(math.inf, np.zeros(n_all), np.zeros(n_all), status,
+            return self.result(math.inf, np.zeros(n_all), np.zeros(n_all), status,
                                time.perf_counter() - t0, math.nan, info)
         fn, ft = prob.split(f)
         total = float(np.sum(fn))
         fn, ft = fn / total, ft / total
         cert = check_certificate(network, fn, ft)
-        return MuMinResult(cert.max_ratio, fn, ft, status, time.perf_counter() - t0, cert.residual, info)
+        return self.result(cert.max_ratio, fn, ft, status, time.perf_counter() - t0, cert.residual, info)
 
     # ------------------------------------------------------------------
     def _gap_ok(self, lo: float, hi: float) -> bool:

@@ -444,7 +444,7 @@ class MonteCarloEstimator(StabilityEstimator):
         f0 = target + scipy.linalg.lstsq(aug, rhs - aug @ target)[0]  # minimum-norm correction
         n_all = len(network.pairs)
         if np.max(np.abs(aug @ f0 - rhs)) > 1e-8 * k:
-            return MuMinResult(math.inf, np.zeros(n_all), np.zeros(n_all), "infeasible",
+            return self.result(math.inf, np.zeros(n_all), np.zeros(n_all), "infeasible",
                                time.perf_counter() - t0, math.nan,
                                {"reason": "no balanced forces with sum f_n > 0 exist"})
         bt = null_space_qr(aug)
@@ -465,7 +465,7 @@ class MonteCarloEstimator(StabilityEstimator):
         info = {"accepted": int(accepted), "improved": int(improved), "unloaded_moves": int(n_opened), "null_dim": int(bt.shape[0]),
                 "moves": p.n_moves * p.restarts, "found_positive": bool(found),
                 "basis_seconds": t_basis}
-        return MuMinResult(mu, fn, ft, "approximate", time.perf_counter() - t0, cert.residual, info)
+        return self.result(mu, fn, ft, "approximate", time.perf_counter() - t0, cert.residual, info)
 
 
 @hookimpl

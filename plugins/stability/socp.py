@@ -138,7 +138,7 @@ class SOCPEstimator(StabilityEstimator):
         n_all = len(network.pairs)
         f_best = stable(p.mu_max)
         if f_best is None:
-            return MuMinResult(math.inf, np.zeros(n_all), np.zeros(n_all), "infeasible",
+            return self.result(math.inf, np.zeros(n_all), np.zeros(n_all), "infeasible",
                                time.perf_counter() - t0, math.nan,
                                {**counts, "reason": f"no balancing forces with mu <= {p.mu_max}"})
         best = ratio(f_best)
@@ -171,7 +171,7 @@ class SOCPEstimator(StabilityEstimator):
         total = float(np.sum(fnf))
         fnf, ftf = fnf / total, ftf / total
         cert = check_certificate(network, fnf, ftf)
-        return MuMinResult(cert.max_ratio, fnf, ftf, "optimal", time.perf_counter() - t0, cert.residual,
+        return self.result(cert.max_ratio, fnf, ftf, "optimal", time.perf_counter() - t0, cert.residual,
                            {**counts, "mu_lower": lo})
 
     def _center(self, cp, prob, stable, lo, best):
