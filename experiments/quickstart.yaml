@@ -2,7 +2,9 @@
 #  1. frictionless jamming of N = 6 bidisperse disks: every distinct
 #     mechanically stable packing (the paper counts N_s = 20) and Fig. 1a;
 #  2. Cundall-Strack packings at N = 12 and N = 24 over five friction values;
-#  3. the power-series model of P_m(mu) (c_m exponential) fitted at N = 12, and
+#  3. mu_min of 20 of the N = 24 packings, exact (lp, socp) and by the paper's
+#     Monte Carlo, with seconds against error (every lp mu_min <= the mu made at);
+#  4. the power-series model of P_m(mu) (c_m exponential) fitted at N = 12, and
 #     <z(mu)> predicted for N = 24 with no new parameter (a reduced Fig. 4).
 # Everything lands in the database (families.db by default); figures in results/.
 name: quickstart
@@ -29,6 +31,16 @@ stages:
     contact_law: cundall_strack
     minimizer: fire
     figures: [z_mu, P_m]
+  - name: quickstart_mu_min
+    kind: stability
+    packings: {experiment: quickstart_cs, n: 24, mu: [0.01, 0.1], limit: 10}
+    estimators:
+      - lp
+      - socp
+      - {name: monte_carlo, params: {n_moves: 2000, restarts: 2}}
+    reference: 0
+    packings_per_unit: 10
+    figures: [tradeoff]
   - name: quickstart_fit_n12
     kind: probability_fit
     ensemble: {experiment: quickstart_cs, n: 12}
