@@ -1,5 +1,6 @@
 """Bad input: one clear message naming file, field and accepted values; exit 2; nothing written."""
 import os
+from pathlib import Path
 
 import pytest
 from sqlalchemy import create_engine, inspect, text
@@ -116,3 +117,13 @@ def test_minimizer_that_cannot_serve_the_law_is_a_config_error():
     assert "cannot serve" in str(exc.value) and "mu = 0.1" in str(exc.value)
     # at mu = 0 alone the frictionless law serves the scene: accepted
     parse_config(dict(data, mu=[0.0]), "x.yaml", experiment_kinds(reg), reg)
+
+
+@pytest.mark.parametrize("path", sorted((Path(__file__).resolve().parents[1] / "experiments").glob("*.yaml")),
+                         ids=lambda p: p.name)
+def test_every_shipped_experiment_validates(path):
+    # the YAML files in experiments/ are what users copy: each must load, with every
+    # plugin and parameter valid (pipelines validate their stages too), without running
+    from framework.experiments import load
+    cfg = load(path)
+    assert cfg.name
