@@ -295,35 +295,46 @@ def check_certificate(network: ContactNetwork, f_n: np.ndarray, f_t: np.ndarray,
 
 
 def repair_certificate(prob: BalanceProblem, f: np.ndarray, zero_force: float,
-                       drop_negative_below: float = 1e-6, rounds: int = 4) -> np.ndarray:
+                       drop_negative_below: float = 1e-6, rounds: int = 4,
+                       tangential: bool = True) -> np.ndarray:
     """Exactly balancing forces near an approximate solution ``f = [f_n | f_t]``
     (backbone order), for estimators whose forces carry solver or search noise.
 
-    Contacts with ``f_n <= zero_force * max f_n`` and ``|f_t| <=
-    drop_negative_below * max f_n`` are unloaded (both components set to 0), and the balance residual is removed by the
-    least-norm correction over the loaded contacts (sparse LSQR to machine
-    precision; the correction is of the order of the residual).  A contact
-    left with ``f_n < 0`` and a force below ``drop_negative_below * max f_n``
-    is unloaded too and the correction redone, at most ``rounds`` times;
-    larger negative normal forces are left for :func:`check_certificate` to
-    report (the forces then prove nothing).
+    Contacts with ``|f_n| <= zero_force * max f_n`` and ``|f_t| <=
+    drop_negative_below * max f_n`` are unloaded (both components set to 0),
+    and the balance residual is removed by the least-norm correction over
+    the loaded contacts (sparse LSQR to machine precision; the correction is
+    of the order of the residual).  A contact the correction leaves with
+    ``f_n < 0`` and a force below ``drop_negative_below * max f_n`` is
+    unloaded too and the correction redone, at most ``rounds`` times.  Larger
+    negative normal forces are kept as they are, for :func:`check_certificate`
+    to report (the forces then prove nothing).  ``tangential=False``: f_t is
+    set to 0 and only the f_n columns are corrected (a frictionless
+    certificate).
     """
     k = prob.k
     fn, ft = f[:k].copy(), f[k:].copy()
-    scale = float(np.max(fn))
-    off = (fn <= zero_force * scale) & (np.abs(ft) <= drop_negative_below * scale)
+    if not tangential:
+        ft[:] = 0.0
+    scale = float(np.max(fn, initial=0.0))
+    if not scale > 0.0:
+        return np.concatenate([fn, ft])
+    off = (np.abs(fn) <= zero_force * scale) & (np.abs(ft) <= drop_negative_below * scale)
     a = prob.matrix.tocsc()
     for _ in range(rounds):
         fn[off] = 0.0
         ft[off] = 0.0
         on = np.flatnonzero(~off)
-        sub = a[:, np.concatenate([on, k + on])]
-        x = np.concatenate([fn[on], ft[on]])
+        cols = np.concatenate([on, k + on]) if tangential else on
+        sub = a[:, cols]
+        x = np.concatenate([fn[on], ft[on]]) if tangential else fn[on]
         r = sub @ x
         if np.any(r != 0.0):
             x = x + scipy.sparse.linalg.lsqr(sub, -r, atol=1e-16, btol=1e-16, conlim=1e12,
                                              iter_lim=20 * sub.shape[1])[0]
-        fn[on], ft[on] = x[:on.size], x[on.size:]
+        fn[on] = x[:on.size]
+        if tangential:
+            ft[on] = x[on.size:]
         drop = (fn < 0.0) & (np.maximum(-fn, np.abs(ft)) <= drop_negative_below * scale) & ~off
         if not drop.any():
             break

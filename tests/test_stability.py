@@ -71,6 +71,25 @@ def test_infeasible_cluster_has_infinite_mu_min():
         assert r.mu_min == math.inf and r.status == "infeasible"
 
 
+def test_socp_gives_exactly_zero_without_friction(onset30):
+    # stable without friction: the certificate is normal forces alone, repaired over
+    # the f_n columns, so its ratio is exactly 0 (as lp's)
+    pytest.importorskip("cvxpy")
+    net = network(onset30, 3)
+    r = SOCP().mu_min(net)
+    assert checked(r, net, tol=1e-10) == 0.0 and np.all(r.f_t == 0.0)
+
+
+def test_socp_mu_max_bounds_and_failures_are_not_called_infeasible(networks30):
+    pytest.importorskip("cvxpy")
+    net = networks30[1]
+    a = SOCP().mu_min(net)
+    b = SOCP({"mu_max": 1e8}).mu_min(net)
+    assert b.mu_min == pytest.approx(a.mu_min, abs=1e-6)
+    with pytest.raises(ValueError):
+        SOCP({"mu_max": 1e12})
+
+
 def test_jammed_m0_packing_needs_no_friction(onset30):
     net = network(onset30, 3)
     assert net.saddle_order == 0
@@ -244,6 +263,7 @@ def test_monte_carlo_targeted_moves_give_certificates(networks30, phase):
     for m, net in networks30.items():
         exact = LP().mu_min(net).mu_min
         r = MC({"n_moves": 3000, "targeted_fraction": 0.5, "targeted_phase": phase}).mu_min(net)
+        assert math.isfinite(r.mu_min)
         assert checked(r, net, tol=1e-10) >= exact * (1 - 1e-9) - 1e-12
 
 
@@ -282,7 +302,7 @@ def test_socp_infeasible():
 
 def _agree(net):
     """lp and socp on one network, both certificates checked, to the issue's 1e-6
-    (absolute).  Measured on these networks: |socp - lp| <= 3.6e-8 (table in
+    (absolute).  Measured on these networks: |socp - lp| <= 3.8e-8 (table in
     docs/stability.md).  socp's certificate can never be below lp's proven lower
     end, and socp's own lower end must not be above lp's certificate (1e-12
     relative: round-off of the ratios)."""
@@ -332,6 +352,29 @@ def test_certificate_repair_gives_exact_balance(networks30):
     assert np.all(g[:k] >= 0.0)
     assert np.all(g[unloaded] == 0.0) and np.all(g[k + unloaded] == 0.0)
     assert np.max(np.abs(g - f)) <= 1e-7   # a correction of the order of the noise
+
+
+def test_certificate_repair_keeps_large_negative_forces(networks30):
+    # balanced forces with one clearly attractive contact (a null-space move of the
+    # lp forces): the repair does not "unload" it into a certificate; it stays
+    # negative and the check reports it.  tangential=False repairs over f_n only.
+    net = networks30[4]
+    prob = balance_problem(net)
+    k = prob.k
+    a = LP().mu_min(net)
+    f = np.concatenate([a.f_n[prob.contacts], a.f_t[prob.contacts]])
+    f = f / f[:k].max()
+    basis = prob.null_space()
+    v = basis[:, 0]
+    c = int(np.argmax(np.abs(v[:k])))
+    bad = f + (-0.5 - f[c]) / v[c] * v          # balanced, f_n[c] = -0.5
+    assert np.max(np.abs(prob.matrix @ bad)) < 1e-12 and bad[c] == pytest.approx(-0.5)
+    g = repair_certificate(prob, bad, zero_force=1e-8)
+    assert g[c] == pytest.approx(-0.5)
+    fn, ft = prob.split(g)
+    assert check_certificate(net, fn, ft).min_fn < 0.0
+    h = repair_certificate(prob, f, zero_force=1e-8, tangential=False)
+    assert np.all(h[k:] == 0.0)
 
 
 def test_mu_min_prints_nothing(networks30, capfd):

@@ -425,7 +425,8 @@ class MonteCarloEstimator(StabilityEstimator):
                                        "(they make N = 1024 feasible; afterwards they measured no better), "
                                        "or throughout")
         max_unknowns: int = Field(20000, ge=2, le=10**6,
-                                  description="refuse larger problems (dense null space, memory 8 n^2 bytes)")
+                                  description="refuse larger problems (dense null space and, for targeted "
+                                              "moves, the projector: up to ~32 n^2 bytes)")
 
     def mu_min(self, network: ContactNetwork) -> MuMinResult:
         t0 = time.perf_counter()
@@ -448,7 +449,10 @@ class MonteCarloEstimator(StabilityEstimator):
                                time.perf_counter() - t0, math.nan,
                                {"reason": "no balanced forces with sum f_n > 0 exist"})
         bt = null_space_qr(aug)
-        pm = bt.T @ bt if p.targeted_fraction > 0.0 else np.zeros((0, 0))
+        # the projector (n x n) only when targeted moves can happen: always, or while
+        # the start has an f_n <= 0 (the feasibility phase)
+        need_p = p.targeted_fraction > 0.0 and (p.targeted_phase == "always" or float(np.min(f0[:k])) <= 0.0)
+        pm = bt.T @ bt if need_p else np.zeros((0, 0))
         t_basis = time.perf_counter() - t0
         best, best_th, accepted, improved, n_opened = mc_search(
             f0, bt, p.n_moves, p.restarts, p.seed, p.step_start, p.step_min, p.expand,

@@ -28,12 +28,15 @@ the cones by ~1e-6 with V ~ 70 (measured at N = 128); counting them stable
 moved the bracket ~1e-7 below the exact mu_min, so they are rejected unless
 their violations are small.
 
-Certificate.  Each stable solve is repaired into exact forces: contacts
-below ``zero_force`` of the largest normal force are set to zero, negative
-round-off of f_n is clipped, and the balance residual this leaves (of the
-order of the solver tolerance) is removed by the least-norm correction on
-the remaining contacts (sparse LSQR).  The returned mu_min is the largest
-``||f_t||/f_n`` of the best repaired forces (:func:`framework.balance.repair_certificate`), checked by
+Certificate.  Each stable solve is repaired into exact forces
+(:func:`framework.balance.repair_certificate`): contacts with
+``|f_n| <= zero_force`` of the largest normal force and ``|f_t| <= 1e-6`` of
+it are set to zero, and the balance residual this leaves (of the order of
+the solver tolerance) is removed by the least-norm correction on the
+remaining contacts (sparse LSQR); contacts the correction leaves at a tiny
+negative f_n are unloaded too.  At mu = 0 the repair uses the f_n columns
+only, so a network stable without friction gets exactly 0.  The returned mu_min is the largest
+``||f_t||/f_n`` of the best repaired forces, checked by
 :func:`framework.balance.check_certificate`; the bisection's lower end is
 ``info["mu_lower"]`` (a solver decision, not a proof).
 
@@ -79,7 +82,9 @@ class SOCPEstimator(StabilityEstimator):
     class Params(Params):
         rtol: float = Field(1e-8, ge=1e-12, le=0.1, description="relative bisection tolerance on mu_min")
         atol: float = Field(1e-12, ge=0.0, le=1e-3, description="absolute bisection tolerance on mu_min")
-        mu_max: float = Field(1e6, gt=0.0, le=1e12, description="largest friction tried; above it mu_min = inf")
+        mu_max: float = Field(1e6, gt=0.0, le=1e8,
+                              description="largest friction tried; above it mu_min = inf (at 1e12 clarabel's "
+                                          "balance residual reached 7e-6 and the decision failed)")
         solver_tolerance: float = Field(1e-10, ge=1e-12, le=1e-4,
                                         description="clarabel gap and feasibility tolerances")
         accept_tolerance: float = Field(1e-8, ge=1e-12, le=1e-3,
@@ -108,8 +113,10 @@ class SOCPEstimator(StabilityEstimator):
                     warm_start=False)
         counts = {"solves": 0, "solver_failures": 0, "rejected_inaccurate": 0}
 
-        def stable(value):
-            """Repaired certificate forces if the network is stable at ``value``, else None."""
+        def decide(value):
+            """``(repaired forces or None, outcome)`` at friction ``value``; outcome is
+            "stable", "unstable" (V < 1/2 in an optimal solve), "rejected" (the forces
+            violate the constraints beyond accept_tolerance) or "failed"."""
             counts["solves"] += 1
             mu.value = value
             try:
@@ -120,33 +127,46 @@ class SOCPEstimator(StabilityEstimator):
                     problem.solve(**opts)
             except cp.error.SolverError:
                 counts["solver_failures"] += 1
-                return None
-            if problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or fn.value is None \
-                    or not problem.value >= 0.5:
-                return None
+                return None, "failed"
+            if problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or fn.value is None:
+                counts["solver_failures"] += 1
+                return None, "failed"
+            if not problem.value >= 0.5:
+                return None, "unstable" if problem.status == cp.OPTIMAL else "rejected"
             x, y = fn.value, ft.value
-            viol = max(float(np.max(np.abs(y) - value * x)), float(-np.min(x)),
+            # the cone violation measured perpendicular to the cone's edge, so that it
+            # stays a force whatever mu (|f_t| - mu f_n grows like mu at large mu)
+            viol = max(float(np.max(np.abs(y) - value * x)) / math.hypot(1.0, value), float(-np.min(x)),
                        float(np.max(np.abs(prob.matrix @ np.concatenate([x, y])))))
             if viol > p.accept_tolerance * max(1.0, float(np.max(x))):
                 counts["rejected_inaccurate"] += 1
-                return None
-            return repair_certificate(prob, np.concatenate([x, y]), p.zero_force)
+                return None, "rejected"
+            if value == 0.0:
+                # stable without friction: normal forces alone, repaired over the f_n
+                # columns (the tangential components are round-off)
+                return repair_certificate(prob, np.concatenate([x, 0.0 * y]), p.zero_force,
+                                          tangential=False), "stable"
+            return repair_certificate(prob, np.concatenate([x, y]), p.zero_force), "stable"
+
+        def stable(value):
+            return decide(value)[0]
 
         def ratio(f):
             return friction_ratio(f[:k], f[k:])
 
         n_all = len(network.pairs)
-        f_best = stable(p.mu_max)
+        f_best, outcome = decide(p.mu_max)
         if f_best is None:
-            return self.result(math.inf, np.zeros(n_all), np.zeros(n_all), "infeasible",
-                               time.perf_counter() - t0, math.nan,
-                               {**counts, "reason": f"no balancing forces with mu <= {p.mu_max}"})
+            status = "infeasible" if outcome == "unstable" else "failed"
+            reason = (f"no balancing forces with mu <= {p.mu_max}" if outcome == "unstable" else
+                      f"clarabel could not decide stability at mu_max = {p.mu_max} ({outcome})")
+            return self.result(math.inf, np.zeros(n_all), np.zeros(n_all), status,
+                               time.perf_counter() - t0, math.nan, {**counts, "reason": reason})
         best = ratio(f_best)
         lo, hi = 0.0, min(p.mu_max, best)
         f0 = stable(0.0)
         if f0 is not None:
-            f0[k:] = 0.0  # stable without friction: the tangential forces are round-off
-            f_best, best, hi = repair_certificate(prob, f0, p.zero_force), 0.0, 0.0
+            f_best, best, hi = f0, 0.0, 0.0
         # bisection in the angle phi = atan(mu): ~log2(pi / (2 rtol phi*)) solves from
         # [0, atan(mu_max)], against ~log2(mu_max / (rtol mu*)) in mu itself
         while hi - lo > p.rtol * hi + p.atol:
@@ -171,8 +191,9 @@ class SOCPEstimator(StabilityEstimator):
         total = float(np.sum(fnf))
         fnf, ftf = fnf / total, ftf / total
         cert = check_certificate(network, fnf, ftf)
-        return self.result(cert.max_ratio, fnf, ftf, "optimal", time.perf_counter() - t0, cert.residual,
-                           {**counts, "mu_lower": lo})
+        status = "optimal" if math.isfinite(cert.max_ratio) and cert.min_fn >= 0.0 else "failed"
+        return self.result(cert.max_ratio if status == "optimal" else math.inf, fnf, ftf, status,
+                           time.perf_counter() - t0, cert.residual, {**counts, "mu_lower": lo})
 
     def _center(self, cp, prob, stable, lo, best):
         """A certificate with a margin: forces strictly inside every cone.
@@ -188,7 +209,8 @@ class SOCPEstimator(StabilityEstimator):
         offset, P is cut harder when the margin is not positive (contacts
         that must be unloaded at mu_c would pin t to 0), and only a better
         certificate than ``best`` is returned.  Returns ``(forces or None,
-        solves)``.
+        number of max-t programs)``; the stable solves at mu_c count in
+        ``info["solves"]``.
         """
         p, k = self.params, prob.k
         n, f_best, r_best = 0, None, best
@@ -196,7 +218,6 @@ class SOCPEstimator(StabilityEstimator):
             mu_c = lo * (1.0 + rel) + p.atol
             if mu_c >= r_best:
                 break
-            n += 1
             f = stable(mu_c)
             if f is None:
                 continue
