@@ -331,16 +331,21 @@ def test_lp_and_socp_agree_n128(m):
     _agree(order_m_network(network(jammed_onset_packing(128, 0), 3), m, seed=m, min_contacts=2))
 
 
+def _lp_backbone_forces(net):
+    """(balance problem, lp's certificate as a backbone vector with max f_n = 1)."""
+    prob = balance_problem(net)
+    a = LP().mu_min(net)
+    f = np.concatenate([a.f_n[prob.contacts], a.f_t[prob.contacts]])
+    return prob, f / f[:prob.k].max()
+
+
 def test_certificate_repair_gives_exact_balance(networks30):
     # exact lp forces plus solver-level noise (1e-9), and 1e-10 on the contacts lp
     # leaves unloaded: the repair unloads those (below zero_force = 1e-8), keeps
     # f_n >= 0 and removes the balance residual to round-off (1e-13, forces of order 1)
     net = networks30[4]
-    prob = balance_problem(net)
+    prob, f = _lp_backbone_forces(net)
     k = prob.k
-    a = LP().mu_min(net)
-    f = np.concatenate([a.f_n[prob.contacts], a.f_t[prob.contacts]])
-    f = f / f[:k].max()
     unloaded = np.flatnonzero(f[:k] == 0.0)
     assert unloaded.size >= 2
     rng = np.random.default_rng(0)
@@ -359,11 +364,8 @@ def test_certificate_repair_keeps_large_negative_forces(networks30):
     # lp forces): the repair does not "unload" it into a certificate; it stays
     # negative and the check reports it.  tangential=False repairs over f_n only.
     net = networks30[4]
-    prob = balance_problem(net)
+    prob, f = _lp_backbone_forces(net)
     k = prob.k
-    a = LP().mu_min(net)
-    f = np.concatenate([a.f_n[prob.contacts], a.f_t[prob.contacts]])
-    f = f / f[:k].max()
     basis = prob.null_space()
     v = basis[:, 0]
     c = int(np.argmax(np.abs(v[:k])))
