@@ -6,6 +6,8 @@ backbone contacts); lp and socp seconds beside.
         [--n 30 128] [--budgets 100 1000 10000 100000] [--restarts 4] [--png docs/mu_min_tradeoff.png]
 
 A budget is the total number of moves, split over ``--restarts`` restarts.
+``--spread K`` prints instead the median [min, max] of the error over seeds
+0..K-1 for each network and budget.
 Prints a markdown table of the relative error (mu_mc - mu_lp) / mu_lp
 (never negative beyond round-off: mu_mc is the ratio of forces it found)
 and the seconds of each estimator (one run each, numba compiled first), and
@@ -38,7 +40,11 @@ def main():
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-socp", action="store_true")
     ap.add_argument("--png", default=None)
+    ap.add_argument("--spread", type=int, default=0,
+                    help="instead of the table: median [min, max] of the error over seeds 0..SPREAD-1")
     args = ap.parse_args()
+    if args.spread:
+        return spread(args)
     MonteCarloEstimator({"n_moves": 10}).mu_min(networks(30, [1])[0][1])  # compile, untimed
     socp = None
     if not args.no_socp:
@@ -91,6 +97,25 @@ def main():
         fig.tight_layout()
         fig.savefig(args.png, dpi=120)
         print(f"wrote {args.png}")
+
+
+def spread(args):
+    """Seed spread of monte_carlo's relative error, per network and budget."""
+    import statistics
+    MonteCarloEstimator({"n_moves": 10}).mu_min(networks(30, [1])[0][1])  # compile, untimed
+    print("| N, m | " + " | ".join(f"{args.restarts} x {max(1, b // args.restarts)} moves" for b in args.budgets)
+          + " |")
+    print("|" + "---|" * (1 + len(args.budgets)))
+    for n in args.n:
+        for m, net in networks(n, (1, 2, 4)):
+            ref = LPEstimator().mu_min(net).mu_min
+            cells = []
+            for b in args.budgets:
+                errs = [(MonteCarloEstimator({"n_moves": max(1, b // args.restarts), "restarts": args.restarts,
+                                              "seed": sd}).mu_min(net).mu_min - ref) / ref
+                        for sd in range(args.spread)]
+                cells.append(f"{statistics.median(errs):.3g} [{min(errs):.2g}, {max(errs):.2g}]")
+            print(f"| {n}, {net.saddle_order} | " + " | ".join(cells) + " |", flush=True)
 
 
 if __name__ == "__main__":
