@@ -74,6 +74,21 @@ def _import_cvxpy():
     return cvxpy
 
 
+def _clarabel(cp, problem, tol: float) -> bool:
+    """Solve ``problem`` with clarabel at gap/feasibility tolerance ``tol``;
+    False on a solver error.  cvxpy's warm start of clarabel (on by default)
+    stalls the interior point near the boundary, so it is off; "Solution may
+    be inaccurate" warnings are silenced (callers judge every solution by
+    its own violations)."""
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)
+            problem.solve(solver=cp.CLARABEL, tol_gap_abs=tol, tol_gap_rel=tol, tol_feas=tol, warm_start=False)
+    except cp.error.SolverError:
+        return False
+    return True
+
+
 class SOCPEstimator(StabilityEstimator):
     """mu_min by bisection over bounded second-order-cone programs (module docstring)."""
 
@@ -106,11 +121,6 @@ class SOCPEstimator(StabilityEstimator):
         problem = cp.Problem(cp.Maximize(cp.sum(fn)),
                              [prob.matrix @ cp.hstack([fn, ft]) == 0, fn >= 0, fn <= 1,
                               cp.abs(ft) <= mu * fn])
-        opts = dict(solver=cp.CLARABEL, tol_gap_abs=p.solver_tolerance, tol_gap_rel=p.solver_tolerance,
-                    tol_feas=p.solver_tolerance,
-                    # cvxpy's warm start of clarabel (on by default) stalls the interior
-                    # point near the boundary
-                    warm_start=False)
         counts = {"solves": 0, "solver_failures": 0, "rejected_inaccurate": 0}
 
         def decide(value):
@@ -119,13 +129,7 @@ class SOCPEstimator(StabilityEstimator):
             violate the constraints beyond accept_tolerance) or "failed"."""
             counts["solves"] += 1
             mu.value = value
-            try:
-                with warnings.catch_warnings():
-                    # "Solution may be inaccurate": such solves are judged by their
-                    # violations below and counted in info["rejected_inaccurate"]
-                    warnings.simplefilter("ignore", UserWarning)
-                    problem.solve(**opts)
-            except cp.error.SolverError:
+            if not _clarabel(cp, problem, p.solver_tolerance):
                 counts["solver_failures"] += 1
                 return None, "failed"
             if problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or fn.value is None:
@@ -228,13 +232,7 @@ class SOCPEstimator(StabilityEstimator):
                 problem = cp.Problem(cp.Maximize(t), [sub @ cp.hstack([fn, ft]) == 0, cp.sum(fn) == keep.size,
                                                       fn >= 0, t <= 1, cp.abs(ft) + t <= mu_c * fn])
                 n += 1
-                try:
-                    with warnings.catch_warnings():
-                        warnings.simplefilter("ignore", UserWarning)
-                        problem.solve(solver=cp.CLARABEL, tol_gap_abs=p.solver_tolerance,
-                                      tol_gap_rel=p.solver_tolerance, tol_feas=p.solver_tolerance,
-                                      warm_start=False)
-                except cp.error.SolverError:
+                if not _clarabel(cp, problem, p.solver_tolerance):
                     continue
                 if problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or t.value is None \
                         or not t.value > 0.0:
