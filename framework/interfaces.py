@@ -184,6 +184,13 @@ class Minimizer(Plugin):
         with history but no rotations has no kernel signature."""
         return law.needs_rotation or not law.has_history
 
+    def require_support(self, law: ContactLaw) -> None:
+        """Raise the contract's ``TypeError`` if :meth:`supports` refuses ``law``
+        (call it first in :meth:`kernel`)."""
+        if not self.supports(law):
+            raise TypeError(f"minimizer {self.name!r} cannot serve contact law {law.name!r} "
+                            "(history without rotations)")
+
     @abstractmethod
     def kernel(self, law: ContactLaw):
         """Return ``(numba_relax, min_params)`` for ``law``."""

@@ -164,9 +164,7 @@ class DampedMD(Minimizer):
     Params = DampedMDParams
 
     def kernel(self, law: ContactLaw):
-        if not self.supports(law):
-            raise TypeError(f"minimizer {self.name!r} cannot serve contact law {law.name!r} "
-                            "(history without rotations)")
+        self.require_support(law)
         p = self.params
         mp = np.array([p.dt, p.gamma, p.gamma_rot, p.ftol, p.ftol_abs, p.max_steps], dtype=np.float64)
         return (damped_relax_rot if law.needs_rotation else damped_relax), mp

@@ -244,9 +244,7 @@ class Fire(Minimizer):
     Params = FireParams
 
     def kernel(self, law: ContactLaw):
-        if not self.supports(law):
-            raise TypeError(f"minimizer {self.name!r} cannot serve contact law {law.name!r} "
-                            "(history without rotations)")
+        self.require_support(law)
         p = self.params
         mp = np.array([p.dt0, p.dt_max, p.dt_min, p.n_min, p.f_inc, p.f_dec, p.alpha0,
                        p.f_alpha, p.ftol, p.ftol_abs, p.max_steps], dtype=np.float64)

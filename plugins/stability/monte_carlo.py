@@ -113,6 +113,17 @@ def _eval(f, direction, s, k, cphi, sphi, beta, use_lse, zero_force, trial):
 
 
 @numba.njit(cache=True)
+def _retarget(cur, zero, best_th, gap, beta, use_lse, zero_force, trial):
+    """The surrogate's cone for the best angle so far and the current gap (a
+    Dinkelbach target; pi/2 before any state with all f_n > 0): returns
+    ``(cos phi, sin phi, surrogate of cur)``."""
+    phi = min(best_th, 0.5 * math.pi) * (1.0 - gap)
+    cphi, sphi = math.cos(phi), math.sin(phi)
+    s_cur, _ = _eval(cur, zero, 0.0, cur.size // 2, cphi, sphi, beta, use_lse, zero_force, trial)
+    return cphi, sphi, s_cur
+
+
+@numba.njit(cache=True)
 def _worst(f, k, cphi, sphi, opened):
     """The loaded contact with the largest cone violation ``|f_t| cos phi - f_n sin phi``."""
     worst, v_max = -1, -np.inf
@@ -256,17 +267,13 @@ def mc_search(f0, bt_full, n_moves, restarts, seed, step_start, step_min, expand
         gap = gap_start
         # the cone is that of the best forces so far (Dinkelbach): any state with all
         # violations < 0 beats them; before a positive state, phi = pi/2 (raise min f_n)
-        phi = min(best_th, 0.5 * math.pi) * (1.0 - gap)
-        cphi, sphi = math.cos(phi), math.sin(phi)
-        s_cur, _ = _eval(cur, zero, 0.0, k, cphi, sphi, beta, use_lse, zero_force, trial)
+        cphi, sphi, s_cur = _retarget(cur, zero, best_th, gap, beta, use_lse, zero_force, trial)
         for i in range(n_moves):
             if i % stage_len == 0 and i > 0:
                 x = (i // stage_len) / max(n_stage - 1, 1)
                 beta = sharpness_start * ratio ** x
                 gap = gap_start * gap_ratio ** x
-                phi = min(best_th, 0.5 * math.pi) * (1.0 - gap)
-                cphi, sphi = math.cos(phi), math.sin(phi)
-                s_cur, _ = _eval(cur, zero, 0.0, k, cphi, sphi, beta, use_lse, zero_force, trial)
+                cphi, sphi, s_cur = _retarget(cur, zero, best_th, gap, beta, use_lse, zero_force, trial)
             if d_act == 0:
                 break
             along_path = path_norm > 0.0 and np.random.random() < path_fraction
@@ -319,9 +326,7 @@ def mc_search(f0, bt_full, n_moves, restarts, seed, step_start, step_min, expand
                 best[:] = trial
                 best_th = th
                 improved += 1
-                phi = min(best_th, 0.5 * math.pi) * (1.0 - gap)
-                cphi, sphi = math.cos(phi), math.sin(phi)
-                s_cur, _ = _eval(cur, zero, 0.0, k, cphi, sphi, beta, use_lse, zero_force, trial)
+                cphi, sphi, s_cur = _retarget(cur, zero, best_th, gap, beta, use_lse, zero_force, trial)
             if not moved or open_below <= 0.0:
                 continue
             # unloading move: the weakest contact, if nearly unloaded, is set exactly to
@@ -365,9 +370,7 @@ def mc_search(f0, bt_full, n_moves, restarts, seed, step_start, step_min, expand
                 best[:] = cur
                 best_th = th
                 improved += 1
-                phi = min(best_th, 0.5 * math.pi) * (1.0 - gap)
-                cphi, sphi = math.cos(phi), math.sin(phi)
-                s_cur, _ = _eval(cur, zero, 0.0, k, cphi, sphi, beta, use_lse, zero_force, trial)
+                cphi, sphi, s_cur = _retarget(cur, zero, best_th, gap, beta, use_lse, zero_force, trial)
     return best, best_th, accepted, improved, n_opened
 
 
