@@ -4,8 +4,12 @@
 #  2. Cundall-Strack packings at N = 12 and N = 24 over five friction values;
 #  3. mu_min of 20 of the N = 24 packings, exact (lp, socp) and by the paper's
 #     Monte Carlo, with seconds against error (every lp mu_min <= the mu made at);
-#  4. the power-series model of P_m(mu) (c_m exponential) fitted at N = 12, and
-#     <z(mu)> predicted for N = 24 with no new parameter (a reduced Fig. 4).
+#  4. the power-series model of P_m(mu) (c_m exponential) fitted at N = 12 in
+#     both countings (on the N' non-rattlers, and on all N as the paper
+#     writes it), and <z(mu)> predicted for N = 24 with no new fitted
+#     parameter (a reduced Fig. 4); the residuals are printed.  The N'
+#     counting takes the rattler fraction r(mu) measured at N = 12 as an
+#     input (N' ~ Binomial(24, 1 - r)).
 # Everything lands in the database (families.db by default); figures in results/.
 name: quickstart
 kind: pipeline
@@ -44,9 +48,14 @@ stages:
   - name: quickstart_fit_n12
     kind: probability_fit
     ensemble: {experiment: quickstart_cs, n: 12}
-    model: {name: power_series, params: {c_m: exponential}}
+    model: {name: power_series, params: {c_m: exponential, counting: backbone}}
+  - name: quickstart_fit_n12_all
+    kind: probability_fit
+    ensemble: {experiment: quickstart_cs, n: 12}
+    model: {name: power_series, params: {c_m: exponential, counting: all}}
   - name: quickstart_z
     kind: z_prediction
-    fits: [quickstart_fit_n12]
+    fits: [quickstart_fit_n12, quickstart_fit_n12_all]
     ensembles: [{experiment: quickstart_cs, n: 12}, {experiment: quickstart_cs, n: 24}]
-    figures: [fig4b, fig4c]
+    backbone_inputs: [rattler_fraction]
+    figures: [fig4b, fig4c, fit_diagnostics, fit_rows]

@@ -295,28 +295,91 @@ class FitResult:
 
 
 class ProbabilityModel(Plugin):
-    """P_m(mu) for m = 0..m_max of an N-disk system."""
+    """P(m | mu) of the saddle order m of N-disk packings, m = 0..N/2 - 1.
+
+    Contract:
+
+    * A model counts the saddle order on s disks: all N (the paper as
+      written, ``counts_backbone = False``) or each packing's own N'
+      non-rattlers (``counts_backbone = True``).  Then N_c^0 = 2s - 1,
+      m_max(s) = floor((s - 1)/2) (:func:`framework.histograms.counted_range`)
+      and a packing's contact number is z = 2 (2s - 1 - m) / s.
+    * ``probabilities(mu, n, n_prime)`` has shape ``(len(mu), N/2)``: row i is
+      P(m | mu[i], N, N'[i]) with zeros above m_max(s); rows sum to one.
+      ``n_prime`` is a scalar, one entry per mu, or ``None`` (N' = N).
+    * ``fit(mu, counts, n, n_prime)`` takes histograms with one row per
+      (mu, N') (:func:`framework.histograms.backbone_histograms`).
+    """
 
     kind = "probability"
 
-    @abstractmethod
-    def probabilities(self, mu: np.ndarray, n: int) -> np.ndarray:
-        """Array of shape (len(mu), m_max + 1), rows summing to one."""
+    @property
+    def counts_backbone(self) -> bool:
+        """True if the saddle order is counted on the N' non-rattlers."""
+        return False
 
-    def mean_m(self, mu: np.ndarray, n: int) -> np.ndarray:
-        p = self.probabilities(np.atleast_1d(np.asarray(mu, dtype=float)), n)
+    def counted_sizes(self, n: int, n_prime) -> np.ndarray:
+        """The number of disks s that m is counted on, per entry of ``n_prime``."""
+        n_prime = np.atleast_1d(np.asarray(n_prime, dtype=np.int64))
+        return n_prime.copy() if self.counts_backbone else np.full(n_prime.shape, int(n), dtype=np.int64)
+
+    @abstractmethod
+    def probabilities(self, mu: np.ndarray, n: int, n_prime=None) -> np.ndarray:
+        """Array of shape (len(mu), N/2), rows summing to one."""
+
+    def mean_m(self, mu: np.ndarray, n: int, n_prime=None) -> np.ndarray:
+        p = self.probabilities(np.atleast_1d(np.asarray(mu, dtype=float)), n, n_prime)
         return p @ np.arange(p.shape[1], dtype=float)
 
-    def mean_z(self, mu: np.ndarray, n: int) -> np.ndarray:
-        """<z> = 2 (N_c^0 - <m>) / N with N_c^0 = 2N - 1."""
-        return 2.0 * ((2 * n - 1) - self.mean_m(mu, n)) / n
+    def mixed_probabilities(self, mu: np.ndarray, n: int, backbone=None) -> np.ndarray:
+        """P(m | mu, N) = sum_N' P(N' | mu) P(m | mu, N, N'): what an ensemble's
+        histogram at mu shows, shape (len(mu), N/2).  ``backbone`` is a
+        :class:`framework.histograms.BackboneSizes` at the same N and mu
+        (``None``: N' = N); a model counting on all N needs none."""
+        mu = np.atleast_1d(np.asarray(mu, dtype=float))
+        if not self.counts_backbone or backbone is None:
+            return self.probabilities(mu, n)
+        out = np.zeros((mu.size, int(n) // 2))
+        for s, w, rows in _backbone_terms(backbone, mu, n):
+            out[rows] += w[rows, None] * self.probabilities(mu[rows], n, int(s))
+        return out / out.sum(axis=1, keepdims=True)
+
+    def mean_z(self, mu: np.ndarray, n: int, backbone=None) -> np.ndarray:
+        """Predicted mean contact number <z(mu)> of N-disk packings.
+
+        Counting on all N: <z> = 2 (2N - 1 - <m>) / N (``backbone`` is not
+        needed and must be ``None``).  Counting on N': <z> = sum_N' P(N' | mu)
+        2 (2N' - 1 - <m>_N') / N', with P(N' | mu) the
+        :class:`framework.histograms.BackboneSizes` ``backbone`` (its mu must
+        equal ``mu``); ``None`` means N' = N.
+        """
+        mu = np.atleast_1d(np.asarray(mu, dtype=float))
+        if not self.counts_backbone:
+            if backbone is not None:
+                raise ValueError("this model counts m on all N disks: a backbone distribution does not enter")
+            return 2.0 * ((2 * n - 1) - self.mean_m(mu, n)) / n
+        if backbone is None:
+            return 2.0 * ((2 * n - 1) - self.mean_m(mu, n)) / n
+        out = np.zeros(mu.size)
+        for s, w, rows in _backbone_terms(backbone, mu, n):
+            out[rows] += w[rows] * 2.0 * ((2 * s - 1) - self.mean_m(mu[rows], n, int(s))) / s
+        return out / backbone.pmf.sum(axis=1)
 
     @abstractmethod
-    def fit(self, mu: np.ndarray, counts: np.ndarray, n: int) -> FitResult:
-        """Fit free parameters to histograms ``counts[i, m]`` at ``mu[i]``."""
+    def fit(self, mu: np.ndarray, counts: np.ndarray, n: int, n_prime=None) -> FitResult:
+        """Fit free parameters to histograms ``counts[i, m]`` at ``(mu[i], n_prime[i])``."""
 
     def with_fit(self, result: FitResult) -> "ProbabilityModel":
         """A copy of this model with the fitted parameters of ``result``."""
         params = self.params.model_dump()
         params.update(result.params)
         return type(self)(params)
+
+
+def _backbone_terms(backbone, mu: np.ndarray, n: int):
+    """(N', P(N' | mu) per mu, rows where it is > 0) for every N' some mu can have."""
+    if backbone.n != n or not np.array_equal(np.asarray(backbone.mu, dtype=float), mu):
+        raise ValueError("the backbone distribution must be given at the same N and mu as the prediction")
+    for s in np.nonzero(backbone.pmf.sum(axis=0) > 0)[0]:
+        w = backbone.pmf[:, s]
+        yield int(s), w, w > 0

@@ -147,22 +147,45 @@ def ensemble_pm(store, experiment, cfg, path):
     return save(fig, path)
 
 
-def model_pm(store, experiment, cfg, path):
-    """Fig. 4a: P_m(mu) of a (fitted) model for the ensemble's N."""
+def _fit_curves(store, fit_name, grid, n):
+    """(model, fit row, BackboneSizes or None, label) of a stored fit, the backbone
+    on ``grid`` at ``n`` from the fitted ensemble's rattler fraction."""
+    from framework.histograms import rattler_fraction_backbone
     from framework.kinds.probability import fitted_model
     from framework.plugins import default_registry
 
-    model, row = fitted_model(store, experiment.name, default_registry())
-    n = row.n
+    model, row = fitted_model(store, fit_name, default_registry())
+    backbone = None
+    if model.counts_backbone:
+        backbone = rattler_fraction_backbone(row.info["backbone"], grid, n)
+    params = row.model_params
+    label = f"{fit_name} ({params.get('c_m', '')}, {params.get('counting', 'all')})"
+    return model, row, backbone, label
+
+
+RATTLER_NOTE = "N' counting: N' ~ Binomial(N, 1 - r(mu)), r measured at N = {n0} (an input)"
+
+
+def model_pm(store, experiment, cfg, path):
+    """Fig. 4a: P_m(mu) of a (fitted) model for the ensemble's N.  A model
+    counting on N' is drawn as the mixture over N' of the fitted ensemble
+    (its rattler fraction, binomial)."""
+    from framework.kinds.probability import stored_fit
+
     mu = np.logspace(-5, 2, 400)
-    p = model.probabilities(mu, n)
+
+    n = stored_fit(store, experiment.name).n
+    model, row, backbone, label = _fit_curves(store, experiment.name, mu, n)
+    p = model.mixed_probabilities(mu, n, backbone)
     fig, ax = figure()
     for m in range(p.shape[1]):
         ax.plot(mu, p[:, m], color=f"C{m % 10}", lw=1)
     ax.set_xscale("log")
     ax.set_xlabel(r"$\mu$")
     ax.set_ylabel(r"$P_m(\mu)$")
-    ax.set_title(f"{row.model} {row.model_params.get('c_m', '')} N = {n}, {_fmt_params(row.fitted or row.model_params)}")
+    ax.set_title(f"{label}\nN = {n}, {_fmt_params(row.fitted or row.model_params)}", fontsize=8)
+    if backbone is not None:
+        ax.text(0.02, 0.5, RATTLER_NOTE.format(n0=n), transform=ax.transAxes, fontsize=6)
     return save(fig, path)
 
 
@@ -171,68 +194,195 @@ def _fmt_params(d):
 
 
 def measured_pm(store, fit_names, ensemble, path):
-    """Fig. 4b: measured P_m(mu) (symbols) with each stored fit's curves."""
-    from framework.kinds.probability import ensemble_samples, fitted_model, histograms
-    from framework.plugins import default_registry
+    """Fig. 4b: measured P_m(mu) (symbols) with one panel per stored fit (lines),
+    so the countings sit side by side."""
+    from framework.histograms import saddle_order_histograms
+    from framework.kinds.probability import ensemble_samples
 
+    n = ensemble.n
     mu_s, m_s, _, _ = ensemble_samples(store, ensemble)
-    inside = (m_s >= 0) & (m_s <= ensemble.n // 2 - 1)   # what the model describes (as in the fit)
-    mu_u, counts = histograms(mu_s[inside], m_s[inside], ensemble.n)
+    inside = (m_s >= 0) & (m_s <= n // 2 - 1)   # the widest range of any counting
+    mu_u, counts = saddle_order_histograms(mu_s[inside], m_s[inside], n)
     tot = counts.sum(axis=1, keepdims=True)
     p = counts / np.maximum(tot, 1)
     err = np.sqrt(p * (1 - p) / np.maximum(tot, 1))
-    fig, ax = figure(6, 4.5)
     ok = _log_mu(mu_u)
-    markers = "osxD^v<>ph*+d1234"
-    for m in range(counts.shape[1]):
-        if counts[:, m].sum() == 0:
-            continue
-        ax.errorbar(mu_u[ok], p[ok, m], yerr=err[ok, m], fmt=markers[m % len(markers)], ms=4, mfc="none",
-                    color=f"C{m % 10}", label=f"m = {m}")
     grid = np.logspace(np.log10(mu_u[ok].min()) - 0.5, np.log10(mu_u[ok].max()) + 0.5, 300) if ok.any() \
         else np.logspace(-4, 1, 300)
-    styles = ["-", "--", ":", "-."]
-    for k, name in enumerate(fit_names):
-        model, row = fitted_model(store, name, default_registry())
-        curves = model.probabilities(grid, ensemble.n)
+    fig, axes = _panels(len(fit_names), 5.0, 4.2)
+    markers = "osxD^v<>ph*+d1234"
+    for ax, name in zip(axes, fit_names):
+        for m in range(counts.shape[1]):
+            if counts[:, m].sum() == 0:
+                continue
+            ax.errorbar(mu_u[ok], p[ok, m], yerr=err[ok, m], fmt=markers[m % len(markers)], ms=3, mfc="none",
+                        color=f"C{m % 10}", label=f"m = {m}")
+        model, row, backbone, label = _fit_curves(store, name, grid, n)
+        curves = model.mixed_probabilities(grid, n, backbone)
         for m in range(curves.shape[1]):
-            ax.plot(grid, curves[:, m], styles[k % 4], color=f"C{m % 10}", lw=1,
-                    label=f"{name}" if m == 0 else None)
-    ax.set_xscale("log")
-    ax.set_xlabel(r"$\mu$")
-    ax.set_ylabel(r"$P_m(\mu)$")
-    ax.set_title(f"N = {ensemble.n}: measured (symbols) and fitted (lines)")
-    ax.legend(fontsize=5, ncol=3)
+            ax.plot(grid, curves[:, m], "-", color=f"C{m % 10}", lw=1)
+        ax.set_xscale("log")
+        ax.set_xlabel(r"$\mu$")
+        ax.set_title(f"{label}\nchi2/dof = {row.chi2:.0f}/{row.dof}", fontsize=8)
+        if backbone is not None:
+            ax.text(0.02, 0.5, RATTLER_NOTE.format(n0=row.n), transform=ax.transAxes, fontsize=5)
+    axes[0].set_ylabel(rf"$P_m(\mu)$, N = {n}: measured (symbols), fit (lines)")
+    axes[0].legend(fontsize=5, ncol=2)
     return save(fig, path)
 
 
-def z_of_mu(store, experiment, cfg, path):
-    """Fig. 4c: measured <z(mu)> per N (symbols) with each fit's prediction (lines)."""
-    from framework.kinds.probability import fitted_model
-    from framework.plugins import default_registry
+def _panels(k: int, width: float, height: float, rows: int = 1, sharex=True, sharey="row"):
+    import matplotlib
 
-    meas = _observable_series(store, experiment.id, "z_measured", ("fit", "n"))
-    fig, ax = figure(6, 4.5)
-    ns = sorted({n for _, n in meas})
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(rows, k, figsize=(width * k, height * rows), constrained_layout=True, squeeze=False,
+                             sharey=sharey, sharex=sharex)
+    return fig, (axes[0] if rows == 1 else axes)
+
+
+def z_of_mu(store, experiment, cfg, path):
+    """Fig. 4c: measured <z(mu)> per N (symbols) with each fit's prediction
+    (lines: rattler fraction of the fitted ensemble as the N' input; crosses:
+    the target's measured N'), and the residuals below."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    meas = _observable_series(store, experiment.id, "z_measured", ("fit", "n", "input"))
+    pred = _observable_series(store, experiment.id, "z_predicted", ("fit", "n", "input"))
+    resid = _observable_series(store, experiment.id, "z_residual", ("fit", "n", "input"))
+    ns = sorted({n for _, n, _ in meas})
+    first = next(k for k in meas if k[0] == cfg.fits[0])
+    fig, (ax, axr) = plt.subplots(2, 1, figsize=(7, 7), sharex=True, constrained_layout=True,
+                                  gridspec_kw={"height_ratios": [2, 1.3]})
     styles = ["-", "--", ":", "-."]
-    models = [fitted_model(store, fit, default_registry())[0] for fit in cfg.fits]
-    first_fit = cfg.fits[0]
     lo, hi = np.inf, -np.inf
     for k, n in enumerate(ns):
-        pts = sorted((p["mu"], v, e) for p, v, e in meas[(first_fit, n)])
+        pts = sorted((p["mu"], v, e) for p, v, e in meas[(first[0], n, first[2])])
         mu, z, e = (np.array(x, dtype=float) for x in zip(*pts))
         ok = _log_mu(mu)
         if ok.any():
             lo, hi = min(lo, mu[ok].min()), max(hi, mu[ok].max())
         ax.errorbar(mu[ok], z[ok], yerr=e[ok], fmt="sD^ov"[k % 5], mfc="none", color=f"C{k}", label=f"N = {n}")
     grid = np.logspace(np.log10(lo) - 0.3, np.log10(hi) + 0.3, 300) if np.isfinite(lo) else np.logspace(-4, 1, 300)
-    for k, n in enumerate(ns):
-        for j, (fit, model) in enumerate(zip(cfg.fits, models)):
-            ax.plot(grid, model.mean_z(grid, n), styles[j % 4], color=f"C{k}", lw=1,
-                    label=fit if k == 0 else None)
-    ax.set_xscale("log")
-    ax.set_xlabel(r"$\mu$")
-    ax.set_ylabel(r"$\langle z \rangle$")
-    ax.set_title(f"{experiment.name} (measured: {cfg.z_measure}; lines: predictions)")
-    ax.legend(fontsize=7)
+    n0 = None
+    for j, fit in enumerate(cfg.fits):
+        for k, n in enumerate(ns):
+            model, row, backbone, label = _fit_curves(store, fit, grid, n)
+            n0 = row.n if backbone is not None else n0
+            ax.plot(grid, model.mean_z(grid, n, backbone), styles[j % 4], color=f"C{k}", lw=1,
+                    label=label if k == 0 else None)
+            if (fit, n, "measured") in pred:
+                pts = sorted((p["mu"], v) for p, v, _ in pred[(fit, n, "measured")])
+                x, y = np.array(pts).T
+                ok = _log_mu(x)
+                ax.plot(x[ok], y[ok], "x", color=f"C{k}", ms=4,
+                        label=f"{fit}, measured N' input" if k == 0 else None)
+    for j, key in enumerate(sorted(resid, key=lambda t: (cfg.fits.index(t[0]), t[1], t[2]))):
+        fit, n, kind = key
+        pts = sorted((p["mu"], v, e) for p, v, e in resid[key])
+        mu, r, e = (np.array(x, dtype=float) for x in zip(*pts))
+        ok = _log_mu(mu)
+        shift = 1.0 + 0.04 * (cfg.fits.index(fit) - (len(cfg.fits) - 1) / 2) + (0.015 if kind == "measured" else 0)
+        axr.errorbar(mu[ok] * shift, r[ok], yerr=e[ok], fmt="sD^ov"[ns.index(n) % 5] if kind != "measured" else "x",
+                     ls=styles[cfg.fits.index(fit) % 4], lw=0.7, ms=3, mfc="none", color=f"C{ns.index(n)}",
+                     label=f"{fit} N={n}" + ("" if kind == "none" else f" ({kind})"))
+    axr.axhline(0.0, color="k", lw=0.5)
+    axr.set_xscale("log")
+    axr.set_xlabel(r"$\mu$")
+    axr.set_ylabel("measured - predicted")
+    axr.legend(fontsize=4, ncol=3)
+    ax.set_ylabel(rf"$\langle z \rangle$ ({cfg.z_measure})")
+    note = ("\n" + RATTLER_NOTE.format(n0=n0)) if n0 is not None else ""
+    ax.set_title(f"{experiment.name}: measured (symbols), predicted (lines){note}", fontsize=8)
+    ax.legend(fontsize=6)
+    return save(fig, path)
+
+
+def _stored_fits(store, fit_names):
+    from framework.kinds.probability import stored_fit
+
+    return [(name, stored_fit(store, name)) for name in fit_names]
+
+
+def fit_diagnostics(store, fit_names, path):
+    """Per-mu diagnostics of stored fits side by side: delta solved at each mu
+    alone (with the global fit as a line), each mu's chi-square contribution,
+    and the packings outside the model (hyperstatic m < 0, m > m_max) per mu."""
+    fig, axes = _panels(3, 4.2, 3.6, sharex=False, sharey=False)
+    for j, (name, row) in enumerate(_stored_fits(store, fit_names)):
+        per_mu = (row.info or {}).get("per_mu", [])
+        params = row.model_params
+        label = f"{name} ({params.get('c_m', '')}, {params.get('counting', 'all')})"
+        pts = [(d["mu"], d["delta"], d["delta_error"]) for d in per_mu if d["delta"] is not None]
+        if pts:
+            mu, d, e = np.array(pts, dtype=float).T
+            axes[0].errorbar(mu * (1 + 0.05 * j), d, yerr=e, fmt="o", ms=3, color=f"C{j}", label=label)
+        if row.fitted.get("delta"):
+            axes[0].axhline(row.fitted["delta"], color=f"C{j}", lw=0.8, ls="--")
+        pts = [(d["mu"], d["chi2"], d["chi2_cells"]) for d in per_mu if d["chi2"] is not None]
+        if pts:
+            mu, c, _ = np.array(pts, dtype=float).T
+            axes[1].plot(mu, np.maximum(c, 1e-2), "o-", ms=3, color=f"C{j}",
+                         label=f"{label}: {row.chi2:.0f}/{row.dof}")
+        out = ((row.info or {}).get("outside_model") or {}).get("per_mu", [])
+        if out and j == 0:
+            mu = np.array([d["mu"] for d in out])
+            axes[2].bar(np.arange(mu.size) - 0.2, [d["hyperstatic"] for d in out], 0.4, label="hyperstatic m < 0")
+        if out:
+            mu = np.array([d["mu"] for d in out])
+            axes[2].plot(np.arange(mu.size) + 0.2 * j, [d["above_m_max"] for d in out], "s", ms=3,
+                         color=f"C{j}", label=f"{name}: m > m_max")
+            axes[2].set_xticks(np.arange(mu.size), [f"{x:.2g}" for x in mu], rotation=90, fontsize=6)
+    axes[0].set_xscale("log")
+    axes[0].set_yscale("log")
+    axes[0].set_xlabel(r"$\mu$")
+    axes[0].set_ylabel(r"$\delta$ solved at each $\mu$ alone (dashed: global fit)")
+    axes[0].legend(fontsize=5)
+    axes[1].set_xscale("log")
+    axes[1].set_yscale("log")
+    axes[1].set_xlabel(r"$\mu$")
+    axes[1].set_ylabel(r"$\chi^2$ contribution of each $\mu$ (legend: total/dof)")
+    axes[1].legend(fontsize=5)
+    axes[2].set_xlabel(r"$\mu$")
+    axes[2].set_ylabel("packings left out of the fit")
+    axes[2].legend(fontsize=5)
+    return save(fig, path)
+
+
+def fit_rows(store, fit_names, path):
+    """Observed against predicted P_m at every mu of the fitted ensemble, one
+    small panel per mu, one line per stored fit."""
+    fits = _stored_fits(store, fit_names)
+    per_mu0 = (fits[0][1].info or {}).get("per_mu", [])
+    k = len(per_mu0)
+    cols = 5
+    rows = -(-k // cols)
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(rows, cols, figsize=(2.6 * cols, 2.1 * rows), constrained_layout=True, squeeze=False)
+    for i, entry in enumerate(per_mu0):
+        ax = axes.flat[i]
+        o = np.array(entry["observed"], dtype=float)
+        m = np.arange(o.size)
+        ax.bar(m, o / o.sum(), color="0.8", label="measured")
+        for j, (name, row) in enumerate(fits):
+            match = [d for d in row.info.get("per_mu", []) if d["mu"] == entry["mu"]]
+            if match:
+                e = np.array(match[0]["expected"])
+                ax.plot(np.arange(e.size), e / e.sum(), "o-" if j == 0 else "s--", ms=2, lw=0.8, color=f"C{j}",
+                        label=f"{name}: chi2 {match[0]['chi2'] or 0:.0f}")
+        ax.set_title(f"mu = {entry['mu']:.3g} ({entry['packings']})", fontsize=7)
+        ax.tick_params(labelsize=6)
+        ax.legend(fontsize=4)
+    for ax in axes.flat[k:]:
+        ax.set_visible(False)
+    fig.supxlabel("m")
+    fig.supylabel("P_m: measured (bars), fits (lines)")
     return save(fig, path)

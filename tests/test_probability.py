@@ -41,7 +41,8 @@ def test_registered_through_the_hook():
     assert reg.get("probability", "power_series") is PowerSeries
     model = reg.create("probability", "power_series", {"c_m": "unity", "delta": 0.5})
     assert model.describe() == {"name": "power_series",
-                                "params": {"c_m": "unity", "delta": 0.5, "fit_params": ["delta"]}}
+                                "params": {"c_m": "unity", "counting": "all", "delta": 0.5,
+                                           "fit_params": ["delta"]}}
 
 
 @pytest.mark.parametrize("bad", [{"c_m": "gaussian"}, {"delta": 0.0}, {"delta": -1.0}, {"delta": math.inf},
@@ -203,7 +204,7 @@ def test_fit_recovers_delta_within_three_sigma(c_m, delta):
     fitter = PowerSeries({"c_m": c_m})
 
     def log_like(tt):
-        lp = fitter.log_probabilities(FIT_MU, FIT_N, tt)
+        lp = fitter.log_probabilities(FIT_MU, FIT_N, log_delta=tt)
         return float(np.sum(counts[counts > 0] * lp[counts > 0]))
 
     assert log_like(t) == pytest.approx(res.log_likelihood, rel=1e-13)

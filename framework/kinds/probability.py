@@ -2,21 +2,38 @@
 
 ``probability_fit`` fits one ProbabilityModel plugin to the saddle-order
 histograms of one stored ensemble at one N (counts of packings of order m at
-each mu, status ``jammed``), and stores the fit (``fits``) and its
-parameters as observables.
+each (mu, N'), status ``jammed``), and stores the fit (``fits``, with its
+per-mu diagnostics in ``info["per_mu"]``), its parameters as observables,
+the packings outside the model's range (hyperstatic m < 0, or m above the
+m_max of the model's counting) per mu, and the ensemble's backbone sizes
+per mu (``info["backbone"]``: the rattler fraction a prediction at another
+N may use).
 
 ``z_prediction`` takes stored fits, predicts <z(mu)> at other N with no new
-parameter, and compares with the stored ensembles at those N. The measured
-value compared is, by ``z_measure``:
+fitted parameter, and compares with the stored ensembles at those N.  A
+model that counts m on the N' non-rattlers needs the distribution of N' at
+the target N; ``backbone_inputs`` lists which to use, each stored as the
+``input`` of its rows:
+
+* ``rattler_fraction``: r(mu) measured on the *fitted* (small-N) ensemble,
+  N' ~ Binomial(N, 1 - r(mu)) at the target N (an input measured at small N,
+  not a prediction of the model);
+* ``measured``: the target ensemble's own N' distribution (a consistency
+  check: it uses the large-N data beyond m).
+
+A model counting on all N disks needs neither (``input: none``).  The
+measured value compared is, by ``z_measure``:
 
 * ``backbone`` (default): the mean of z = 2 N_c / N' over packings, rattlers
   removed: the paper's measured <z> (-> 4 at mu -> 0, -> 3 at large mu);
-* ``from_m``: 2 (2N - 1 - <m>) / N, the model's formula applied to the
+* ``from_m``: 2 (2N - 1 - <m>) / N, the paper's formula applied to the
   measured <m>.  With rattlers (15 % of the disks at large mu) the measured
-  m = 2N' - 1 - N_c saturates near N'/2 - 1 rather than N/2 - 1, so this
-  comparison exposes what the model's use of N instead of N' misses.
+  m = 2N' - 1 - N_c saturates near (N' - 1)/2 rather than N/2 - 1, so this
+  comparison exposes what a count on N instead of N' misses.
 
-Residuals (measured - predicted) are stored per (model, N, mu).
+Residuals (measured - predicted) are stored per (model, N, mu, input); the
+summary gives mean and max |residual| and the fraction within two standard
+errors of the measured mean.
 """
 from __future__ import annotations
 
@@ -29,7 +46,8 @@ from sqlalchemy import select
 from framework import plotting
 from framework.config import ConfigError, ExperimentConfig, PluginRef
 from framework.experiments import ExperimentKind, Unit
-from framework.histograms import saddle_order_histograms
+from framework.histograms import (backbone_histograms, backbone_summary, measured_backbone, outside_counting,
+                                  rattler_fraction_backbone)
 from framework.interfaces import FitResult
 from framework.store import FitRow, Observable, PackingRow, parameters_key
 
@@ -61,9 +79,25 @@ def ensemble_samples(store, ref: EnsembleRef):
     return a[:, 0], a[:, 1].astype(int), a[:, 2], a[:, 3].astype(int)
 
 
-def histograms(mu, m, n):
-    """Sorted unique mu and counts[i, m] (m = 0..N/2 - 1)."""
-    return saddle_order_histograms(mu, m, n)
+def model_samples(model, mu, m, n_prime, n):
+    """Split an ensemble's packings into those the model describes and the rest.
+
+    Returns ``(inside mask, outside report)``: a packing is outside when its
+    m is below 0 (hyperstatic) or above m_max of the model's counted size, or
+    its backbone has fewer than 2 disks.  The report counts them per mu (JSON-ready).
+    """
+    tiny = n_prime < 2
+    sizes = model.counted_sizes(n, np.where(tiny, 2, n_prime))
+    outside = outside_counting(m, sizes) | tiny
+    report = {"hyperstatic": int(np.sum(m < 0)), "above_m_max": int(np.sum(outside & (m >= 0) & ~tiny)),
+              "no_backbone": int(np.sum(tiny)), "per_mu": []}
+    for x in np.unique(mu):
+        sel = mu == x
+        report["per_mu"].append({"mu": float(x), "packings": int(sel.sum()),
+                                 "hyperstatic": int(np.sum(sel & (m < 0))),
+                                 "above_m_max": int(np.sum(sel & outside & (m >= 0) & ~tiny)),
+                                 "no_backbone": int(np.sum(sel & tiny))})
+    return ~outside, report
 
 
 class ProbabilityFitConfig(ExperimentConfig):
@@ -72,8 +106,8 @@ class ProbabilityFitConfig(ExperimentConfig):
     ensemble: EnsembleRef
     model: PluginRef
     outside_model: Literal["drop", "error"] = Field(
-        "drop", description="packings with m outside 0..N/2 - 1 (hyperstatic m < 0, or degenerate "
-        "m > m_max in small cells): leave them out of the fit and count them, or refuse to fit")
+        "drop", description="packings with m outside 0..m_max of the model's counting (hyperstatic m < 0, "
+        "or degenerate m > m_max): leave them out of the fit and count them per mu, or refuse to fit")
 
 
 class ProbabilityFit(ExperimentKind):
@@ -85,20 +119,24 @@ class ProbabilityFit(ExperimentKind):
         ensemble_samples(store, cfg.ensemble)
 
     def units(self, cfg, store):
-        mu, m, _, _ = ensemble_samples(store, cfg.ensemble)
-        return [Unit("fit", cfg.seed, {"mu": mu, "m": m})]
+        mu, m, _, n_prime = ensemble_samples(store, cfg.ensemble)
+        return [Unit("fit", cfg.seed, {"mu": mu, "m": m, "n_prime": n_prime})]
 
     def execute(self, cfg, unit, registry):
-        mu, m, n = unit.payload["mu"], unit.payload["m"], cfg.ensemble.n
-        inside = (m >= 0) & (m <= n // 2 - 1)
-        if cfg.outside_model == "drop":
-            mu, m = mu[inside], m[inside]
-        mu_u, counts = histograms(mu, m, n)
+        mu, m, n_prime, n = unit.payload["mu"], unit.payload["m"], unit.payload["n_prime"], cfg.ensemble.n
         model = cfg.model.create("probability", registry)
-        result = model.fit(mu_u, counts, n)
-        dropped = {int(k): int(v) for k, v in zip(*np.unique(unit.payload["m"][~inside], return_counts=True))}
+        inside, report = model_samples(model, mu, m, n_prime, n)
+        if cfg.outside_model == "error" and not inside.all():
+            raise ConfigError("<config>", [f"{int((~inside).sum())} packings lie outside the model's range "
+                                           f"(hyperstatic {report['hyperstatic']}, above m_max "
+                                           f"{report['above_m_max']}); outside_model: error refuses to fit"])
+        mu_r, np_r, counts = backbone_histograms(mu[inside], n_prime[inside], m[inside], n)
+        result = model.fit(mu_r, counts, n, np_r)
+        dropped = {int(k): int(v) for k, v in zip(*np.unique(m[~inside], return_counts=True))}
         return FitResult(result.params, result.errors, result.log_likelihood, result.chi2, result.dof,
-                         dict(result.info, dropped_outside_model=dropped, packings_used=int(len(m))))
+                         dict(result.info, dropped_outside_model=dropped, outside_model=report,
+                              packings_used=int(inside.sum()),
+                              backbone=backbone_summary(mu[n_prime >= 2], n_prime[n_prime >= 2], n)))
 
     def persist(self, session, experiment, unit_row, result: FitResult):
         session.add(FitRow(experiment_id=experiment.id, model=self_model(experiment), model_params=
@@ -118,7 +156,11 @@ class ProbabilityFit(ExperimentKind):
         return {"fitted": fit.fitted, "errors": fit.errors, "log_likelihood": fit.log_likelihood,
                 "chi2": fit.chi2, "dof": fit.dof,
                 "packings_used": (fit.info or {}).get("packings_used"),
-                "dropped_outside_model": (fit.info or {}).get("dropped_outside_model")}
+                "dropped_outside_model": (fit.info or {}).get("dropped_outside_model"),
+                "outside_model": {k: v for k, v in ((fit.info or {}).get("outside_model") or {}).items()
+                                  if k != "per_mu"},
+                "delta_per_mu": {f"{d['mu']:g}": d["delta"] for d in (fit.info or {}).get("per_mu", [])},
+                "chi2_per_mu": {f"{d['mu']:g}": d["chi2"] for d in (fit.info or {}).get("per_mu", [])}}
 
     plots = {}
 
@@ -160,6 +202,17 @@ class ZPredictionConfig(ExperimentConfig):
     fits: list[str] = Field(min_length=1, description="names of stored probability_fit experiments")
     ensembles: list[EnsembleRef] = Field(min_length=1, description="measured ensembles to compare with")
     z_measure: Literal["backbone", "from_m"] = "backbone"
+    backbone_inputs: list[Literal["rattler_fraction", "measured"]] = Field(
+        ["rattler_fraction", "measured"], min_length=1,
+        description="N' distributions at the target N for models counting on N': the rattler fraction "
+        "r(mu) of the fitted ensemble (N' ~ Binomial(N, 1 - r)), and/or the target ensemble's measured N'")
+
+
+def backbone_input(kind: str, fit_info: dict, fit_ensemble: str, mus, n, mu_samples, n_prime, target: str):
+    """The :class:`BackboneSizes` at N for one entry of ``backbone_inputs``."""
+    if kind == "measured":
+        return measured_backbone(mu_samples, n_prime, n, label=target)
+    return rattler_fraction_backbone(fit_info["backbone"], mus, n, label=fit_ensemble)
 
 
 class ZPrediction(ExperimentKind):
@@ -175,38 +228,52 @@ class ZPrediction(ExperimentKind):
 
     def units(self, cfg, store):
         out = []
+        fits = {}
+        for f in cfg.fits:
+            row = stored_fit(store, f)
+            fits[f] = {"model": row.model, "params": {**row.model_params, **row.fitted},
+                       "info": {"backbone": (row.info or {}).get("backbone")},
+                       "ensemble": store.find_experiment(f).config["ensemble"]["experiment"]}
         for k, e in enumerate(cfg.ensembles):
             mu, m, z, n_prime = ensemble_samples(store, e)
-            fits = {}
-            for f in cfg.fits:
-                row = stored_fit(store, f)
-                fits[f] = {"model": row.model, "params": {**row.model_params, **row.fitted}}
             out.append(Unit(f"{e.experiment}/n={e.n}", cfg.seed + k,
-                            {"n": e.n, "mu": mu, "m": m, "z": z, "fits": fits}))
+                            {"n": e.n, "experiment": e.experiment, "mu": mu, "m": m, "z": z, "n_prime": n_prime,
+                             "fits": fits}))
         return out
 
     def execute(self, cfg, unit, registry):
         n = unit.payload["n"]
-        mu, m, z = unit.payload["mu"], unit.payload["m"], unit.payload["z"]
+        mu, m, z, n_prime = (unit.payload[k] for k in ("mu", "m", "z", "n_prime"))
         mus = np.unique(mu)
+        if cfg.z_measure == "from_m":
+            vals = 2.0 * ((2 * n - 1) - m) / n
+        else:
+            vals = z
+        meas = np.array([vals[mu == x].mean() for x in mus])
+        count = np.array([np.sum(mu == x) for x in mus])
+        err = np.array([vals[mu == x].std(ddof=1) / np.sqrt(c) if c > 1 else 0.0 for x, c in zip(mus, count)])
         rows = []
-        for i, x in enumerate(mus):
-            sel = mu == x
-            if cfg.z_measure == "from_m":
-                vals = 2.0 * ((2 * n - 1) - m[sel]) / n
+        for name, spec in unit.payload["fits"].items():
+            model = registry.create("probability", spec["model"], spec["params"])
+            if not model.counts_backbone:
+                predictions = {"none": model.mean_z(mus, n)}
             else:
-                vals = z[sel]
-            meas = float(vals.mean())
-            err = float(vals.std(ddof=1) / np.sqrt(vals.size)) if vals.size > 1 else 0.0
-            for name, spec in unit.payload["fits"].items():
-                model = registry.create("probability", spec["model"], spec["params"])
-                pred = float(model.mean_z(np.array([x]), n)[0])
-                rows.append((name, n, float(x), meas, err, pred, int(vals.size)))
+                if "rattler_fraction" in cfg.backbone_inputs and not spec["info"]["backbone"]:
+                    raise ConfigError("<config>", [f"fit {name!r} stores no backbone sizes (re-run it)"])
+                predictions = {}
+                for kind in cfg.backbone_inputs:
+                    bb = backbone_input(kind, spec["info"], spec["ensemble"], mus, n, mu, n_prime,
+                                        unit.payload["experiment"])
+                    predictions[kind] = model.mean_z(mus, n, bb)
+            for kind, pred in predictions.items():
+                for i, x in enumerate(mus):
+                    rows.append((name, n, float(x), kind, float(meas[i]), float(err[i]), float(pred[i]),
+                                 int(count[i])))
         return rows
 
     def persist(self, session, experiment, unit_row, result):
-        for name, n, mu, meas, err, pred, count in result:
-            p = parameters_key(fit=name, n=n, mu=mu)
+        for name, n, mu, kind, meas, err, pred, count in result:
+            p = parameters_key(fit=name, n=n, mu=mu, input=kind)
             session.add(Observable(experiment_id=experiment.id, observable="z_measured", parameters=p,
                                    value=meas, error=err, count=count))
             session.add(Observable(experiment_id=experiment.id, observable="z_predicted", parameters=p,
@@ -215,26 +282,43 @@ class ZPrediction(ExperimentKind):
                                    value=meas - pred, error=err, count=count))
 
     def finalize(self, store, experiment, cfg):
-        import json
-
-        out = {}
-        for o in store.observables(experiment.id):
-            if o.observable != "z_residual":
-                continue
-            p = json.loads(o.parameters)
-            out.setdefault(f"{p['fit']}/n={p['n']}", []).append(abs(o.value))
-        return {k: {"mean_abs_residual": float(np.mean(v)), "max_abs_residual": float(np.max(v)),
-                    "points": len(v)} for k, v in out.items()}
+        return residual_summary(store, experiment.id)
 
     plots = {}
 
 
-ProbabilityFit.plots = {"fig4a": lambda store, exp, cfg, path: plotting.model_pm(store, exp, cfg, path),
-                        "fig4b": lambda store, exp, cfg, path: plotting.measured_pm(store, [cfg.name], cfg.ensemble,
-                                                                                    path)}
-ZPrediction.plots = {"fig4b": lambda store, exp, cfg, path: plotting.measured_pm(
-                         store, cfg.fits, _fit_ensemble(store, cfg.fits[0]), path),
-                     "fig4c": lambda store, exp, cfg, path: plotting.z_of_mu(store, exp, cfg, path)}
+def residual_summary(store, experiment_id) -> dict:
+    """Per ``fit/n=N[/input]``: mean and max |residual|, the number of mu and the
+    fraction of mu whose residual lies within two standard errors of the
+    measured mean."""
+    import json
+
+    out = {}
+    for o in store.observables(experiment_id):
+        if o.observable != "z_residual":
+            continue
+        p = json.loads(o.parameters)
+        key = f"{p['fit']}/n={p['n']}" + ("" if p.get("input", "none") == "none" else f"/{p['input']}")
+        out.setdefault(key, []).append((abs(o.value), o.error))
+    summary = {}
+    for k, v in out.items():
+        r, e = np.array(v).T
+        summary[k] = {"mean_abs_residual": float(np.mean(r)), "max_abs_residual": float(np.max(r)),
+                      "within_2se": float(np.mean(r <= 2 * e)), "points": len(v)}
+    return summary
+
+
+ProbabilityFit.plots = {
+    "fig4a": lambda store, exp, cfg, path: plotting.model_pm(store, exp, cfg, path),
+    "fig4b": lambda store, exp, cfg, path: plotting.measured_pm(store, [cfg.name], cfg.ensemble, path),
+    "fit_diagnostics": lambda store, exp, cfg, path: plotting.fit_diagnostics(store, [cfg.name], path),
+    "fit_rows": lambda store, exp, cfg, path: plotting.fit_rows(store, [cfg.name], path)}
+ZPrediction.plots = {
+    "fig4b": lambda store, exp, cfg, path: plotting.measured_pm(store, cfg.fits, _fit_ensemble(store, cfg.fits[0]),
+                                                                path),
+    "fig4c": lambda store, exp, cfg, path: plotting.z_of_mu(store, exp, cfg, path),
+    "fit_diagnostics": lambda store, exp, cfg, path: plotting.fit_diagnostics(store, cfg.fits, path),
+    "fit_rows": lambda store, exp, cfg, path: plotting.fit_rows(store, cfg.fits, path)}
 
 
 def _fit_ensemble(store, fit_name: str) -> EnsembleRef:
