@@ -209,7 +209,12 @@ def measured_pm(store, fit_names, ensemble, path):
     ok = _log_mu(mu_u)
     grid = np.logspace(np.log10(mu_u[ok].min()) - 0.5, np.log10(mu_u[ok].max()) + 0.5, 300) if ok.any() \
         else np.logspace(-4, 1, 300)
-    fig, axes = _panels(len(fit_names), 5.0, 4.2)
+    cols = min(len(fit_names), 2)
+    fig, axes = _panels(cols, 5.0, 4.2, rows=-(-len(fit_names) // cols))
+    axes = np.atleast_2d(axes)
+    for ax in axes.flat[len(fit_names):]:
+        ax.set_visible(False)
+    axes = list(axes.flat)
     markers = "osxD^v<>ph*+d1234"
     for ax, name in zip(axes, fit_names):
         for m in range(counts.shape[1]):
@@ -226,7 +231,8 @@ def measured_pm(store, fit_names, ensemble, path):
         ax.set_title(f"{label}\nchi2/dof = {row.chi2:.0f}/{row.dof}", fontsize=8)
         if backbone is not None:
             ax.text(0.02, 0.5, RATTLER_NOTE.format(n0=row.n), transform=ax.transAxes, fontsize=5)
-    axes[0].set_ylabel(rf"$P_m(\mu)$, N = {n}: measured (symbols), fit (lines)")
+    for ax in axes[::cols]:
+        ax.set_ylabel(rf"$P_m(\mu)$, N = {n}: measured (symbols), fit (lines)", fontsize=8)
     axes[0].legend(fontsize=5, ncol=2)
     return save(fig, path)
 

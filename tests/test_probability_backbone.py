@@ -186,8 +186,8 @@ def test_the_all_counting_does_not_depend_on_how_rows_are_split_by_backbone_size
     n = 30
     truth = PowerSeries({"c_m": "exponential", "delta": 0.5})
     mu_k, np_k, m_k = draw_packings(truth, MU, n, 300, rattler_fractions(MU), seed=7)
-    split = truth.fit(*backbone_histograms(mu_k, np_k, m_k, n)[::2], n,
-                      backbone_histograms(mu_k, np_k, m_k, n)[1])
+    mu_r, np_r, counts_r = backbone_histograms(mu_k, np_k, m_k, n)
+    split = truth.fit(mu_r, counts_r, n, np_r)
     mu_u, _, counts = backbone_histograms(mu_k, None, m_k, n)
     merged = truth.fit(mu_u, counts, n)
     # the same likelihood summed in another order, the same chi2 cells: rtol 1e-12

@@ -150,6 +150,19 @@ class ProbabilityFit(ExperimentKind):
         session.add(Observable(experiment_id=experiment.id, observable="fit/chi2_per_dof", parameters=params,
                                value=result.chi2 / result.dof if result.dof else float("nan"), error=0.0,
                                count=result.dof))
+        n = experiment.config["ensemble"]["n"]
+        outside = {d["mu"]: d for d in (result.info.get("outside_model") or {}).get("per_mu", [])}
+        for d in result.info.get("per_mu", []):          # the per-mu diagnostics, one query away
+            p = parameters_key(n=n, mu=d["mu"])
+            if d["delta"] is not None:
+                session.add(Observable(experiment_id=experiment.id, observable="fit/delta_at_mu", parameters=p,
+                                       value=d["delta"], error=d["delta_error"], count=d["packings"]))
+            if d["chi2"] is not None:
+                session.add(Observable(experiment_id=experiment.id, observable="fit/chi2_at_mu", parameters=p,
+                                       value=d["chi2"], error=0.0, count=d["chi2_cells"]))
+            o = outside.get(d["mu"], {})
+            session.add(Observable(experiment_id=experiment.id, observable="fit/hyperstatic_at_mu", parameters=p,
+                                   value=float(o.get("hyperstatic", 0)), error=0.0, count=o.get("packings", 0)))
 
     def finalize(self, store, experiment, cfg):
         fit = stored_fit(store, cfg.name)
