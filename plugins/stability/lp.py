@@ -71,7 +71,7 @@ from framework.balance import balance_problem, check_certificate, unloaded_mask
 from framework.interfaces import MuMinResult, Params, StabilityEstimator
 from framework.packing import ContactNetwork
 from framework.plugins import hookimpl
-from plugins.stability.cone_lp import cone_model
+from plugins.stability.cone_lp import LinprogConeModel, LPSolveError, cone_model
 
 HALF_PI = 0.5 * math.pi
 
@@ -132,7 +132,26 @@ class LPEstimator(StabilityEstimator):
         if backend == "auto" and prob.k >= self.params.ipm_min_contacts:
             backend = "highs_edge"
         model = cone_model(prob, self.params.lp_tolerance, backend, self.params.pricing)
-        status, f, lo, info = self._solve(model)
+        # HiGHS's dual simplex can end with model status "Unknown" (seen at phi = 0 on
+        # N = 6 spring-network points next to a frictionless self-stress, highspy
+        # 1.16, warm and cold alike): fall back to a cold dual simplex, then to the
+        # interior point method, and report a failure as a status, never a crash
+        errors, solves = [], 0
+        for fallback in (None, "highs", "highs-ipm"):
+            if fallback is not None:
+                model = LinprogConeModel(prob, self.params.lp_tolerance, fallback)
+            try:
+                status, f, lo, info = self._solve(model)
+                break
+            except LPSolveError as err:
+                errors.append(str(err))
+                solves += model.n_solves
+        else:
+            n_all = len(network.pairs)
+            return self.result(math.nan, np.zeros(n_all), np.zeros(n_all), "failed", time.perf_counter() - t0,
+                               math.nan, {"errors": errors, "lp_solves": solves})
+        if errors:
+            info = {**info, "fallback": {"method": model.method, "errors": errors, "lp_solves_before": solves}}
         info = {**info, "lp_solves": model.n_solves, "backend": model.name,
                 "ipm_solves": getattr(model, "n_ipm", 0),
                 "mu_lower": math.tan(lo) if lo < HALF_PI else math.inf}
@@ -213,8 +232,10 @@ class LPEstimator(StabilityEstimator):
         if first is None:
             return "infeasible", None, HALF_PI, {"reason": "no balancing forces with f_n >= 0 exist"}
         if first.value <= tol:
+            # HiGHS's frictionless optimum may carry round-off negatives (-5e-11 seen): the
+            # same cleaning as every other certificate, or the checked ratio is infinite
             f0 = model.frictionless()
-            f = f0 if f0 is not None else clean_forces(first.forces, k, p.zero_force)
+            f = clean_forces(f0 if f0 is not None else first.forces, k, p.zero_force)
             return "optimal", f, 0.0, {"phase": "frictionless"}
         lower = [(0.0, first.value, first.descent)]
         lo = 0.0
