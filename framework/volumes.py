@@ -62,12 +62,16 @@ def line_volume(s, element, margin, mu_min, mu) -> np.ndarray:
     return np.sum(ds * width * Jmid, axis=0)
 
 
-def sheet_triangles(grid: dict, h: float) -> np.ndarray:
+def sheet_triangles(grid: dict, h: float, skip=()) -> np.ndarray:
     """Triangles (T, 3, 5) of a sheet: vertex rows (x, y, e, phi, J) from
     ``grid[(a, b)] = (margin, mu_min, element)`` with x, y = h a, h b; a
-    cell counts only when all four corners are present."""
+    cell counts only when all four corners are present.  Cells ``(a, b)`` in
+    ``skip`` are left out (they are covered by :func:`fan_triangles`)."""
     tris = []
+    skip = set(map(tuple, skip))
     for (a, b) in grid:
+        if (a, b) in skip:
+            continue
         corners = [(a, b), (a + 1, b), (a + 1, b + 1), (a, b + 1)]
         if not all(c in grid for c in corners):
             continue
@@ -78,6 +82,47 @@ def sheet_triangles(grid: dict, h: float) -> np.ndarray:
         tris.append((v[0], v[1], v[2]))
         tris.append((v[0], v[2], v[3]))
     return np.array(tris, dtype=np.float64).reshape(-1, 3, 5)
+
+
+def vertex_row(x: float, y: float, margin: float, mu_min: float, element: float) -> tuple:
+    """One vertex (x, y, e, phi, J) of a sheet triangle."""
+    return (x, y, margin, float(mu_angle(mu_min)), element)
+
+
+def fan_triangles(centre: int, rays) -> np.ndarray:
+    """Vertex indices (T, 3) of the triangles of a fan around a zero of mu_min.
+
+    ``centre`` is the index of the centre vertex; ``rays`` lists, in order of
+    angle around it (the last ray is followed by the first), the vertex
+    indices of each ray from the innermost node outwards.  The inner
+    triangles join the centre to consecutive rays' first nodes; between rings
+    k and k + 1 each quadrilateral is split in two.  A ray cut short (a node
+    that did not solve) ends the quadrilaterals on either side of it at its
+    length.  For a mu_min that is linear in the distance from the centre
+    along every ray, the inner triangles hold it exactly, so V(mu) ~ c mu^2
+    is resolved however small mu.  Rows: ``vertices[fan_triangles(...)]``.
+    """
+    tris = []
+    n = len(rays)
+    for j in range(n):
+        r0, r1 = rays[j], rays[(j + 1) % n]
+        if len(r0) == 0 or len(r1) == 0:
+            continue
+        tris.append((centre, r0[0], r1[0]))
+        for k in range(min(len(r0), len(r1)) - 1):
+            tris.append((r0[k], r1[k], r1[k + 1]))
+            tris.append((r0[k], r1[k + 1], r0[k + 1]))
+    return np.array(tris, dtype=np.int64).reshape(-1, 3)
+
+
+def triangle_shares(tris: np.ndarray) -> np.ndarray:
+    """A third of each triangle's integral of J (column 4), per vertex
+    (T, 3): the weight a vertex carries in the piecewise-linear integral."""
+    if tris.shape[0] == 0:
+        return np.zeros((0, 3))
+    a, b, c = tris[:, 0, :2], tris[:, 1, :2], tris[:, 2, :2]
+    area = 0.5 * np.abs((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (c[:, 0] - a[:, 0]) * (b[:, 1] - a[:, 1]))
+    return np.repeat((area * tris[:, :, 4].mean(axis=1) / 3.0)[:, None], 3, axis=1)
 
 
 @njit(cache=True)

@@ -20,6 +20,7 @@ Tolerances (each stated where it is used):
 from __future__ import annotations
 
 import importlib.util
+import json
 import math
 
 import numpy as np
@@ -109,13 +110,24 @@ def test_branch_counts_against_binomial(parents):
         for m in (1, 2):
             sets = broken_sets(base.k, m)
             assert len(sets) == math.comb(base.k, m)
-        # genuine m = 2 branches: no disk is left with a single kept contact
+        # genuine m = 2 branches: no disk is left with a single kept contact, and no
+        # kept contact joins two disks left with two contacts each (a floppy pair)
         deg = np.bincount(base.pairs.ravel(), minlength=base.n_prime)
-        expected = 0
+        expected = {"rattler": 0, "floppy_pair": 0, None: 0}
         for a, b in broken_sets(base.k, 2):
-            shared = set(base.pairs[a]) & set(base.pairs[b])
-            expected += not any(deg[d] == 3 for d in shared)
-        assert sum(base.with_broken(s).genuine for s in broken_sets(base.k, 2)) == expected
+            left = deg - np.bincount(base.pairs[[a, b]].ravel(), minlength=base.n_prime)
+            kept = [tuple(base.pairs[c]) for c in range(base.k) if c not in (a, b)]
+            if (left < 2).any():
+                expected["rattler"] += 1
+            elif any(left[i] == 2 and left[j] == 2 for i, j in kept):
+                expected["floppy_pair"] += 1
+            else:
+                expected[None] += 1
+        found = {"rattler": 0, "floppy_pair": 0, None: 0}
+        for s in broken_sets(base.k, 2):
+            found[base.with_broken(s).not_genuine_reason] += 1
+        assert found == expected
+        assert sum(base.with_broken(s).genuine for s in broken_sets(base.k, 2)) == expected[None]
         assert all(base.with_broken(s).genuine for s in broken_sets(base.k, 1))
 
 
@@ -226,6 +238,166 @@ def test_sheet_volume_converges_with_dlambda(parents):
     assert abs(totals[2] - totals[1]) <= 0.05 * totals[2]
 
 
+# -- zeros of mu_min ------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def lp_estimator():
+    return pytest.importorskip("plugins.stability.lp").LPEstimator()
+
+
+def _lines_with_zero(parents, kind="one_signed"):
+    sn = SpringNetwork({"ds": 5e-3})
+    for parent in parents:
+        base = sn.system(parent)
+        for b in range(base.k):
+            br = sn.trace(base.with_broken((b,)))
+            if any(ev["kind"] == kind for ev in br.info["events"]):
+                yield br
+
+
+def test_m1_zero_of_mu_min_is_a_node_and_volume_is_linear(parents, lp_estimator):
+    """At a sign change of dL/ds the kept contacts have a frictionless
+    self-stress; one-signed, it makes mu_min = 0 there.  The node is found by
+    Brent's method to 1e-14 in s, so |dL/ds| there is ~1e-14 (asserted 1e-10),
+    and the LP then certifies mu_min = 0 exactly (its frictionless phase
+    accepts G(0) <= 1e-10: asserted mu_min <= 1e-10).  With that node and its
+    refinement nodes the branch's V_1(mu) is linear down to mu = 1e-6: slope
+    1 to 1e-3 on [1e-6, 1e-4] (mu_min ~ |s - s*| there; a piecewise-linear
+    interpolant through the zero is exact to first order)."""
+    from framework.kinds.spring_network import classify_zeros
+
+    br = next(_lines_with_zero(parents), None)
+    assert br is not None, "no m = 1 branch of the fixture parents crosses a one-signed zero"
+    (i,) = [i for i, nd in enumerate(br.nodes) if nd.info.get("event") == "one_signed"][:1]
+    node = br.nodes[i]
+    assert abs(node.info["tangent"][-2]) <= 1e-10
+    mus = np.array([lp_estimator.mu_min(br.system.kept_network(nd.u)).mu_min for nd in br.nodes])
+    assert mus[i] <= 1e-10
+    classify_zeros(br, mus)
+    assert br.info["events"][0]["zero"] == "linear"
+    mu = np.logspace(-6, -4, 9)
+    V = line_volume([nd.coords[0] for nd in br.nodes], [nd.jac_config for nd in br.nodes],
+                    [nd.margin for nd in br.nodes], mus, mu)
+    fit = small_mu_slope(mu, V, 1, 1e-6, 1e-4)
+    assert fit["points"] == 9 and abs(fit["slope"] - 1.0) <= 1e-3
+    # without the event node the same branch has no volume this low
+    plain = SpringNetwork({"ds": 5e-3, "events": False}).trace(br.system)
+    mus_plain = [lp_estimator.mu_min(br.system.kept_network(nd.u)).mu_min for nd in plain.nodes]
+    assert min(mus_plain) > 1e-6
+    assert line_volume([nd.coords[0] for nd in plain.nodes], [nd.jac_config for nd in plain.nodes],
+                       [nd.margin for nd in plain.nodes], mus_plain, [1e-6])[0] == 0.0
+
+
+def test_m2_linear_zero_gives_volume_c_mu_squared(parents, lp_estimator):
+    """Around a non-degenerate critical point of L with a one-signed kept
+    self-stress, mu_min = h(theta) r to first order, so V_2(mu) = c mu^2 with
+    c = J / 2 * integral dtheta / h(theta)^2 (J the Gram element there).  c is
+    computed independently from 128 rays at r = 1e-6 (each point solved by
+    Newton, mu_min by the LP); the fan's 20-ray triangulation must match it to
+    3% (linear interpolation of mu_min between rays: error O(dtheta^2), ~1%
+    measured) at mu = 1e-7 and 1e-6."""
+    from framework.kinds.spring_network import _sheet_triangles, classify_zeros
+    from plugins.enumerators.continuation import SheetTracer
+
+    sn = SpringNetwork({"dlambda": 0.04})
+    found = None
+    for parent in parents:
+        base = sn.system(parent)
+        for pair in broken_sets(base.k, 2):
+            system = base.with_broken(pair)
+            if not system.genuine:
+                continue
+            tracer = SheetTracer(system, sn.params)
+            br = tracer.trace()
+            crit = [c for c in br.info["critical_points"] if c.get("fan_nodes")]
+            if not crit:
+                continue
+            mus = np.array([lp_estimator.mu_min(system.kept_network(nd.u)).mu_min for nd in br.nodes])
+            classify_zeros(br, mus)
+            # well inside the sheet (a zero on its edge has part of its disc outside)
+            lin = [f for f, c in enumerate(br.info["critical_points"])
+                   if c.get("zero") == "linear" and c["margin"] > 1e-3]
+            if lin:
+                found = (tracer, br, mus, lin[0])
+                break
+        if found:
+            break
+    assert found is not None, "no genuine m = 2 sheet of the fixture parents has a linear zero"
+    tracer, br, mus, f = found
+    crit = br.info["critical_points"][f]
+    (i,) = [i for i, nd in enumerate(br.nodes) if nd.info.get("fan") == (f, -1, -1)]
+    centre = br.nodes[i]
+    assert mus[i] <= 1e-10
+    r, angles = 1e-6, np.linspace(0.0, 2.0 * np.pi, 128, endpoint=False)
+    inv_h2 = []
+    for t in angles:
+        lam = centre.lam + r * np.array([np.cos(t), np.sin(t)])
+        u, ok = tracer.newton(centre.u + tracer.sys.dudlambda(centre.u) @ (lam - centre.lam), lam)
+        assert ok and tracer.margin_value(tracer.margins(u, lam, False)) > 0.0
+        inv_h2.append((r / lp_estimator.mu_min(br.system.kept_network(u)).mu_min) ** 2)
+    c = 0.5 * centre.jac_config * np.mean(inv_h2) * 2.0 * np.pi
+    tris, _ = _sheet_triangles(br, mus, True)
+    mu = np.array([1e-7, 1e-6])
+    V = sheet_volume(tris, mu)
+    assert crit["kind"] == "one_signed" and not crit["degenerate"]
+    assert np.allclose(V / mu ** 2, c, rtol=0.03), (V / mu ** 2, c)
+
+
+def test_lp_frictionless_certificate_with_round_off_negative_is_cleaned(parents, lp_estimator, monkeypatch):
+    """HiGHS may return a frictionless optimum with f_n = -5e-11 on an
+    unloaded contact; uncleaned, the checked ratio |f_t|/f_n is infinite and
+    mu_min = inf is stored with status 'optimal'.  The estimator must clean
+    it (|f_n| below zero_force = 1e-9 of the largest counts as unloaded)."""
+    import plugins.stability.cone_lp as cone_lp
+
+    from framework.packing import ContactNetwork
+
+    br = next(_lines_with_zero(parents))
+    node = [nd for nd in br.nodes if nd.info.get("event") == "one_signed"][0]
+    kept = br.system.kept_network(node.u)
+    # the same network with its first contact doubled: the frictionless LP's
+    # vertex solution loads one copy and leaves the other at exactly 0
+    dup = np.r_[np.arange(len(kept.pairs)), 0]
+    net = ContactNetwork(kept.positions, kept.diameters, kept.box, kept.pairs[dup], kept.shifts[dup],
+                         kept.branch[dup], kept.distances[dup], kept.alive, kept.min_contacts)
+    honest = lp_estimator.mu_min(net)
+    assert honest.mu_min == 0.0 and honest.residual <= 1e-9
+    original = cone_lp.WarmConeModel.frictionless
+
+    def with_negative(self):
+        f = original(self)
+        zero = np.flatnonzero(f[:self.k] == 0.0)
+        assert zero.size, "the frictionless certificate has no unloaded contact to perturb"
+        f[zero[0]] = -5e-11 * float(np.max(f[:self.k]))
+        return f
+
+    monkeypatch.setattr(cone_lp.WarmConeModel, "frictionless", with_negative)
+    res = lp_estimator.mu_min(net)
+    assert res.status == "optimal" and res.mu_min == 0.0 and res.residual <= 1e-9
+
+
+def test_lp_falls_back_when_highs_fails_and_reports_failure_as_status(parents, lp_estimator, monkeypatch):
+    """A HiGHS 'Unknown' status must not end an experiment: the estimator
+    retries with cold scipy solves (dual simplex, then interior point) and,
+    when every method fails, returns status 'failed' with mu_min NaN."""
+    import plugins.stability.cone_lp as cone_lp
+
+    base = SpringNetwork().system(parents[0])
+    br = SpringNetwork({"ds": 2e-2}).trace(base.with_broken((0,)))
+    net = br.system.kept_network(br.nodes[len(br.nodes) // 2].u)
+    reference = lp_estimator.mu_min(net)
+
+    def fail(self, phi, ipm=False):
+        raise cone_lp.LPSolveError("HiGHS failed at phi = 0.0: Unknown")
+
+    monkeypatch.setattr(cone_lp.WarmConeModel, "solve", fail)
+    res = lp_estimator.mu_min(net)
+    assert res.info["fallback"]["method"] == "highs" and res.status == reference.status
+    assert res.mu_min == pytest.approx(reference.mu_min, rel=1e-7, abs=1e-12)
+    monkeypatch.setattr(cone_lp.LinprogConeModel, "solve", fail)
+    res = lp_estimator.mu_min(net)
+    assert res.status == "failed" and math.isnan(res.mu_min) and len(res.info["errors"]) == 3
+
+
 def _estimator():
     if importlib.util.find_spec("plugins.stability.lp") is not None:
         from plugins.stability.lp import LPEstimator
@@ -305,9 +477,17 @@ def test_kind_stores_branches_points_and_volumes(db_url, registry, monkeypatch, 
     assert r[0][0] == n_pts == len(store.packings(exp.id))
     _, vol = store.sql("select measure, mu, volume from volumes where experiment_id = :e and m = 1 order by measure, mu",
                        {"e": exp.id})
-    assert len(vol) == 14
+    # 7 mu values x (configuration, parameter) for the genuine branches, and the same
+    # over every branch under "<measure>_all" (all m = 1 branches are genuine here)
+    assert len(vol) == 28
     conf = [v for meas, _, v in vol if meas == "configuration"]
     assert all(b >= a for a, b in zip(conf, conf[1:]))     # V_m(mu) is non-decreasing in mu
+    assert conf == [v for meas, _, v in vol if meas == "configuration_all"]
+    _, zeros = store.sql("select parameters, value from observables where experiment_id = :e "
+                         "and observable = 'zeros_of_mu_min'", {"e": exp.id})
+    _, branches = store.sql("select info from branches where experiment_id = :e", {"e": exp.id})
+    events = sum(len(json.loads(i)["events"] if isinstance(i, str) else i["events"]) for (i,) in branches)
+    assert sum(v for _, v in zeros) == events
     row = store.packings(exp.id)[0]
     assert row.saddle_order == 1 and row.n_contacts == 2 * row.n_prime - 2
 

@@ -33,7 +33,8 @@ from framework.experiments import ExperimentKind, Unit
 from framework.packing import Observables, Packing, packing_fraction
 from framework.store import (BranchPointRow, BranchRow, MuMinRow, Observable, PackingRow,
                              VolumeRow, encode_array, packing_row, parameters_key, row_packing)
-from framework.volumes import line_volume, log_mu_grid, sheet_triangles, sheet_volume, small_mu_slope
+from framework.volumes import (fan_triangles, line_volume, log_mu_grid, sheet_triangles, sheet_volume,
+                               small_mu_slope, triangle_shares, vertex_row)
 
 MEASURES = ("configuration", "parameter")
 
@@ -184,25 +185,32 @@ class SpringNetworkKind(ExperimentKind):
     def _evaluate(self, br, estimator, mu, measures, eparams):
         sysm = br.system
         results = [self._mu_min(estimator, sysm, nd.u) for nd in br.nodes]
+        # None: no backbone to balance (inf); a failed estimate is NaN, which the
+        # volumes never count (framework.volumes.mu_angle)
         mus = np.array([math.inf if r is None else r.mu_min for r in results])
+        isolated = classify_zeros(br, mus)
         volumes = {}
         if sysm.m == 1:
+            keep = np.array([i not in isolated for i in range(len(br.nodes))], dtype=bool)
             s = np.array([nd.coords[0] for nd in br.nodes])
             e = np.array([nd.margin for nd in br.nodes])
             for meas in measures:
                 J = np.array([nd.jac_config if meas == "configuration" else nd.jac_param for nd in br.nodes])
-                volumes[meas] = line_volume(s, J, e, mus, mu)
+                volumes[meas] = line_volume(s[keep], J[keep], e[keep], mus[keep], mu)
             ds = np.diff(s)
             cell = 0.5 * (np.concatenate([[0.0], ds]) + np.concatenate([ds, [0.0]]))
         else:
-            h = br.info["dlambda"]
             for meas in measures:
-                grid = {nd.grid: (nd.margin, mu_k, nd.jac_config if meas == "configuration" else 1.0)
-                        for nd, mu_k in zip(br.nodes, mus)}
-                volumes[meas] = sheet_volume(sheet_triangles(grid, h), mu, meas == "configuration")
-            inside = {nd.grid for nd in br.nodes if nd.inside}
+                tris, _ = _sheet_triangles(br, mus, meas == "configuration")
+                volumes[meas] = sheet_volume(tris, mu, meas == "configuration")
+            _, fan_area = _sheet_triangles(br, mus, False)
+            h = br.info["dlambda"]
+            inside = {nd.grid for nd in br.nodes if nd.inside and nd.grid is not None}
             cell = []
-            for nd in br.nodes:
+            for i, nd in enumerate(br.nodes):
+                if nd.grid is None:
+                    cell.append(fan_area.get(i, 0.0))   # fan node: a third of its triangles' area
+                    continue
                 a, b = nd.grid
                 cells = sum(all(c in inside for c in ((a + x, b + y), (a + x - 1, b + y), (a + x, b + y - 1),
                                                       (a + x - 1, b + y - 1)))
@@ -228,8 +236,9 @@ class SpringNetworkKind(ExperimentKind):
         total = None
         if "configuration" in measures:
             total = float(self._total(br, mus))
+        failures = sum(1 for r in results if r is not None and r.status == "failed")
         return {"system": sysm, "trace": br, "volumes": {k: v.tolist() for k, v in volumes.items()},
-                "points": points, "measure": total}
+                "points": points, "measure": total, "failures": failures}
 
     @staticmethod
     def _total(br, mus):
@@ -237,8 +246,7 @@ class SpringNetworkKind(ExperimentKind):
         if br.system.m == 1:
             return line_volume([nd.coords[0] for nd in br.nodes], [nd.jac_config for nd in br.nodes],
                                [nd.margin for nd in br.nodes], mus, [math.inf])[0]
-        grid = {nd.grid: (nd.margin, mu_k, nd.jac_config) for nd, mu_k in zip(br.nodes, mus)}
-        return sheet_volume(sheet_triangles(grid, br.info["dlambda"]), [math.inf])[0]
+        return sheet_volume(_sheet_triangles(br, mus, True)[0], [math.inf])[0]
 
     # -- store -------------------------------------------------------------
     def persist(self, session, experiment, unit_row, result):
@@ -250,6 +258,8 @@ class SpringNetworkKind(ExperimentKind):
                              solver=br.solver, n_points=len(b["points"]), end_reason=br.end_reason,
                              measure=b["measure"], genuine=sysm.genuine,
                              info={"family": result["family"], "broken_index": list(sysm.broken),
+                                   "not_genuine": sysm.not_genuine_reason,
+                                   "mu_min_failures": b["failures"],
                                    "n_contacts_parent": sysm.k, "n_prime_parent": sysm.n_prime,
                                    "volumes": b["volumes"], "nodes": len(br.nodes),
                                    **{k: v for k, v in br.info.items() if k != "tangent"}})
@@ -262,9 +272,9 @@ class SpringNetworkKind(ExperimentKind):
                 res = p["mu"]
                 session.add(BranchPointRow(branch_id=brow.id, packing_id=row.id, index=p["index"],
                                            lambdas=p["lambdas"], arclength=p["coords"],
-                                           mu_min=None if res is None else float(res.mu_min),
+                                           mu_min=None if res is None or math.isnan(res.mu_min) else float(res.mu_min),
                                            weight=p["weight"]))
-                if res is not None:
+                if res is not None and res.status != "failed":   # a failure has no value to store
                     session.add(MuMinRow(experiment_id=experiment.id, unit_id=unit_row.id, packing_id=row.id,
                                          estimator=est["name"], params=est["params"], value=float(res.mu_min),
                                          status=res.status, residual=_residual(res.residual),
@@ -303,14 +313,37 @@ class SpringNetworkKind(ExperimentKind):
                     obs("genuine_branches", d["genuine"], d["found"], m=m, parent=pid)
                     obs("N_b", d["N_b"], d["found"], m=m, parent=pid)
                 out = {"parents": {str(k): v for k, v in per_parent.items()}, "branches": len(mine),
-                       "genuine": len(genuine), "points": sum(r.n_points for r in mine), "slope": {}}
+                       "genuine": len(genuine), "points": sum(r.n_points for r in mine), "slope": {},
+                       "not_genuine": {}, "zeros": {}, "mu_min_failures": 0}
+                for r in mine:
+                    why = (r.info or {}).get("not_genuine")
+                    if why:
+                        out["not_genuine"][why] = out["not_genuine"].get(why, 0) + 1
+                    out["mu_min_failures"] += int((r.info or {}).get("mu_min_failures", 0))
+                    for z in (r.info or {}).get("events", []) + (r.info or {}).get("critical_points", []):
+                        key = "/".join([z["kind"]] + ([z["zero"]] if z.get("zero") else []) +
+                                       (["degenerate"] if z.get("degenerate") else []) +
+                                       ([] if r.genuine else ["not_genuine"]))
+                        out["zeros"][key] = out["zeros"].get(key, 0) + 1
+                for why, count in out["not_genuine"].items():
+                    obs("not_genuine_branches", count, len(mine), m=m, reason=why)
+                for key, count in out["zeros"].items():
+                    obs("zeros_of_mu_min", count, len(mine), m=m, kind=key)
+                obs("mu_min_failures", out["mu_min_failures"], out["points"], m=m)
                 for meas in cfg.measures:
                     V = np.zeros(mu.size)
                     for r in genuine:
                         V += np.asarray(r.info["volumes"][meas])
-                    for x, v in zip(mu, V):
+                    V_all = np.zeros(mu.size)
+                    for r in mine:
+                        V_all += np.asarray(r.info["volumes"][meas])
+                    for x, v, va in zip(mu, V, V_all):
+                        # genuine branches under the measure's name, every branch (rattler and
+                        # floppy-pair families too) under "<measure>_all"
                         s.add(VolumeRow(experiment_id=experiment.id, m=m, mu=float(x), measure=meas,
                                         volume=float(v), n_branches=len(genuine)))
+                        s.add(VolumeRow(experiment_id=experiment.id, m=m, mu=float(x), measure=f"{meas}_all",
+                                        volume=float(va), n_branches=len(mine)))
                     fit = small_mu_slope(mu, V, m, cfg.slope_fit.mu_low, cfg.slope_fit.mu_high)
                     obs("volume_slope", fit["slope"], fit["points"], fit["error"], m=m, measure=meas,
                         mu_low=fit["mu_low"], mu_high=fit["mu_high"])
@@ -327,6 +360,119 @@ class SpringNetworkKind(ExperimentKind):
                 summary["orders"][str(m)] = out
         summary["mu"] = mu.tolist()
         return summary
+
+
+#: A zero of mu_min is *linear* when mu_min at the innermost nodes around it
+#: is below this fraction of mu_min at the nodes twice as far (1/2 for
+#: mu_min proportional to the distance; ~1 when mu_min stays finite nearby).
+LINEAR_ZERO_RATIO = 0.75
+
+
+def classify_zeros(br, mus) -> set:
+    """Mark each zero of mu_min on a branch *linear* or *isolated*; return the
+    node indices of the isolated zeros.
+
+    A one-signed kept self-stress makes mu_min = 0 at the point.  Nearby the
+    frictional balance problem either still holds forces close to it, and
+    mu_min grows like the distance (a linear zero: V_1 ~ mu, V_2 ~ mu^2), or
+    it does not, and mu_min jumps to a finite value or to inf (an isolated
+    zero: a point of measure zero, measured on the N = 6 sheets where the
+    self-stress vanishes on one contact or the frictional null space turns
+    away from it).  The test compares mu_min at the innermost nodes around the
+    zero with the nodes twice as far (line: s* +- ds 2^-k, the two smallest
+    offsets on each side; sheet: rings 0 and 1 of every ray): linear when the
+    median ratio is below :data:`LINEAR_ZERO_RATIO` and no innermost node is
+    infeasible.  Sets ``"zero"`` in each event / critical point of
+    ``br.info``; an isolated zero's node is left out of the integration (a
+    line drops it, a fan's inner triangles take their centre from the first
+    ring).
+    """
+    nodes, isolated = br.nodes, set()
+    if br.system.m == 1:
+        for index, ev in enumerate(br.info.get("events", [])):
+            near = {}
+            for i, nd in enumerate(nodes):
+                if nd.info.get("near_event", (None,))[0] == index:
+                    near[nd.info["near_event"][1]] = i
+            centre = near.pop(0.0, None)
+            ratios, blocked = [], False
+            for side in (-1.0, 1.0):
+                offs = sorted(abs(d) for d in near if d * side > 0)
+                if len(offs) >= 2:
+                    m0, m1 = mus[near[side * offs[0]]], mus[near[side * offs[1]]]
+                    blocked |= not np.isfinite(m0)
+                    if np.isfinite(m1) and m1 > 0:
+                        ratios.append(m0 / m1)
+            if centre is None or not ratios:
+                ev["zero"] = "unresolved"
+                continue
+            ev["zero"] = "linear" if (not blocked and np.median(ratios) < LINEAR_ZERO_RATIO) else "isolated"
+            if ev["zero"] == "isolated" and mus[centre] == 0.0:
+                isolated.add(centre)
+        return isolated
+    fans: dict[int, dict] = {}
+    for i, nd in enumerate(nodes):
+        fan = nd.info.get("fan")
+        if fan is not None:
+            fans.setdefault(fan[0], {})[(fan[1], fan[2])] = i
+    for f, crit in enumerate(br.info.get("critical_points", [])):
+        where = fans.get(f)
+        if not where:
+            crit["zero"] = "no_fan"
+            continue
+        ratios, blocked = [], False
+        for (j, k), i in where.items():
+            if k == 0 and (j, 1) in where:
+                m0, m1 = mus[i], mus[where[(j, 1)]]
+                blocked |= not np.isfinite(m0)
+                if np.isfinite(m1) and m1 > 0:
+                    ratios.append(m0 / m1)
+        crit["zero"] = ("linear" if ratios and not blocked and np.median(ratios) < LINEAR_ZERO_RATIO
+                        else "isolated")
+        if crit["zero"] == "isolated":
+            isolated.add(where[(-1, -1)])
+    return isolated
+
+
+def _sheet_triangles(br, mus, configuration: bool) -> tuple[np.ndarray, dict]:
+    """Triangles (T, 3, 5) of a sheet for :func:`framework.volumes.sheet_volume`
+    and the fan nodes' shares of them ({node index: weight}).
+
+    The grid cells, less the cells holding a fan, are split in two triangles
+    each (:func:`sheet_triangles`); each fan around a zero of mu_min covers its
+    cell by :func:`fan_triangles`.  ``configuration``: J is the
+    configuration-space element, else 1 (parameter space)."""
+    nodes = br.nodes
+    verts = np.array([vertex_row(nd.coords[0], nd.coords[1], nd.margin, mu_k,
+                                 nd.jac_config if configuration else 1.0) for nd, mu_k in zip(nodes, mus)],
+                     dtype=np.float64).reshape(-1, 5)
+    grid, fans = {}, {}
+    for i, nd in enumerate(nodes):
+        if nd.grid is not None:
+            grid[nd.grid] = (nd.margin, mus[i], nd.jac_config if configuration else 1.0)
+            continue
+        f, j, k = nd.info["fan"]
+        fan = fans.setdefault(f, {"centre": None, "rays": {}})
+        if j < 0:
+            fan["centre"] = i
+        else:
+            fan["rays"].setdefault(j, {})[k] = i
+    crit = br.info.get("critical_points", [])
+    parts = [sheet_triangles(grid, br.info["dlambda"], skip=[tuple(crit[f]["cell"]) for f in fans])]
+    weights: dict[int, float] = {}
+    for f, fan in fans.items():
+        idx = fan_triangles(fan["centre"], [[fan["rays"][j][k] for k in sorted(fan["rays"][j])]
+                                            for j in sorted(fan["rays"])])
+        rows = verts[idx]
+        if crit[f].get("zero") == "isolated":
+            # mu_min = 0 at the centre only: each inner triangle takes its centre's
+            # values (position kept) from the mean of its two first-ring nodes
+            inner = idx[:, 0] == fan["centre"]
+            rows[inner, 0, 2:] = 0.5 * (rows[inner, 1, 2:] + rows[inner, 2, 2:])
+        parts.append(rows)
+        for i, w in zip(idx.ravel(), triangle_shares(rows).ravel()):
+            weights[int(i)] = weights.get(int(i), 0.0) + float(w)
+    return np.concatenate(parts), weights
 
 
 def _residual(x: float) -> float:

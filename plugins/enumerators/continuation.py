@@ -24,8 +24,16 @@ from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.optimize
 
 from plugins.enumerators.spring_constraints import ConstraintSystem
+
+#: index of the cell side L in the continuation vector y = (X, L, lambda)
+L_INDEX = -2
+
+
+class _CorrectorFailed(Exception):
+    """The pseudo-arclength corrector did not converge during event location."""
 
 
 @dataclass
@@ -70,10 +78,15 @@ class Tracer:
         out = {"gap": float(np.min(self.sys.gaps(u), initial=np.inf))}
         if include_lambda:
             out["recontact"] = float(np.min(np.asarray(lam) - 1.0))
-        if self.p.tension == "spring":
+        mode = self.p.tension
+        if mode in ("spring", "either"):
             out["tension"], out["f_min"], out["pressure"] = self.sys.spring_margin(u)
-        else:
-            out["tension"] = self.sys.frictional_margin(u)
+        if mode == "frictional" or (mode == "either" and out["tension"] <= 0.0):
+            # "either": the spring network's domain, continued past its tension
+            # edges wherever the kept contacts are still frictionally stable (the
+            # frictional LP is solved only where the spring margin has run out)
+            out["frictional"] = self.sys.frictional_margin(u)
+            out["tension"] = max(out.get("tension", -np.inf), out["frictional"])
         return out
 
     @staticmethod
@@ -86,7 +99,7 @@ class Tracer:
         worst = min(("gap", "recontact", "tension"), key=lambda k: mg.get(k, np.inf))
         if worst in ("gap", "recontact"):
             return "contact"
-        if "pressure" in mg and mg["pressure"] < abs(mg["f_min"]):
+        if "pressure" in mg and "frictional" not in mg and mg["pressure"] < abs(mg["f_min"]):
             return "singular"
         return "tension"
 
@@ -203,6 +216,7 @@ class LineTracer(Tracer):
         t0 = np.concatenate([self.sys.dudlambda(u0)[:, 0], [1.0]])
         t = t0 / np.linalg.norm(t0)
         nodes = [self._node(y, t, 0.0)]
+        events = []
         s, reason = 0.0, "max_points"
         while len(nodes) < p.max_points:
             h, y_new = p.ds, None
@@ -220,6 +234,11 @@ class LineTracer(Tracer):
             t_new = self._tangent(y_new, t)
             nd = self._node(y_new, t_new, s + h)
             if nd.margin > 0.0:
+                if p.events and t[L_INDEX] * t_new[L_INDEX] <= 0.0 and t[L_INDEX] != 0.0:
+                    found = self._l_extremum(y, t, s, h, len(events))
+                    if found is not None:
+                        nodes.extend(found[0])
+                        events.append(found[1])
                 y, t, s = y_new, t_new, s + h
                 nodes.append(nd)
                 continue
@@ -240,9 +259,79 @@ class LineTracer(Tracer):
                 else:
                     hi = mid
             if best is not None:
+                if p.events and t[L_INDEX] * best.info["tangent"][L_INDEX] < 0.0:
+                    found = self._l_extremum(y, t, s, lo, len(events))
+                    if found is not None:
+                        nodes.extend(found[0])
+                        events.append(found[1])
                 nodes.append(best)
             break
-        return BranchTrace(self.sys, "direct", nodes, reason, {"solves": self.n_solves})
+        return BranchTrace(self.sys, "direct", nodes, reason, {"solves": self.n_solves, "events": events})
+
+    # events: extrema of L along the line ------------------------------------
+    def _on_step(self, y, t, s, x):
+        """The corrected node a step x along the tangent t from y (or None)."""
+        yx = self._corrector(y + x * t, t)
+        if yx is None:
+            return None
+        return self._node(yx, self._tangent(yx, t), s + x)
+
+    def _l_extremum(self, y, t, s, h, index: int):
+        """Locate the zero of dL/ds inside the step (0, h] from node (y, t, s).
+
+        At that point the kept contacts, at fixed L, have a frictionless
+        self-stress (the tangent then moves positions only, so the square
+        rigidity matrix of the kept bars at fixed L is singular): a one-signed
+        self-stress is a frictionless jammed state, mu_min = 0 exactly there
+        and linear in |s - s*| on both sides; a mixed one leaves mu_min > 0.
+        The zero is found by Brent's method on the L component of the
+        corrected tangent (to ``event_tol`` in s, or 1e-14 when that is
+        looser), and nodes at s* +- ds 2^-k (k = 1..``event_refine``) are
+        added inside the step so that the piecewise-linear mu_min of
+        :mod:`framework.volumes` follows the V around the zero.  Each of these
+        nodes carries ``info["near_event"] = (index, s - s*)``.  Returns
+        (nodes in order of s, event record) or None when the corrector fails.
+        """
+        p = self.p
+        cache = {}
+
+        def lcomp(x):
+            nd = self._on_step(y, t, s, x)
+            if nd is None:
+                raise _CorrectorFailed
+            cache[x] = nd
+            return float(nd.info["tangent"][L_INDEX])
+
+        try:
+            f0 = float(t[L_INDEX])
+            fh = lcomp(h)
+            if f0 * fh > 0.0:
+                return None
+            xs = scipy.optimize.brentq(lambda x: f0 if x == 0.0 else lcomp(x), 0.0, h,
+                                       xtol=min(p.event_tol, 1e-14), rtol=4 * np.finfo(float).eps,
+                                       maxiter=200)
+        except (_CorrectorFailed, ValueError, RuntimeError):
+            return None
+        star = cache.get(xs) or self._on_step(y, t, s, xs)
+        if star is None:
+            return None
+        kind, stress = self.sys.kept_self_stress_sign(star.u)
+        star.info["event"] = kind
+        record = {"s": float(s + xs), "lambda": float(star.lam[0]), "kind": kind,
+                  "stress_min_over_max": stress, "L": float(star.u[-1])}
+        xs_all = {xs}
+        for k in range(1, p.event_refine + 1):
+            d = p.ds * 0.5 ** k
+            for x in (xs - d, xs + d):
+                if 0.0 < x < h and all(abs(x - z) > 1e-3 * d for z in xs_all):
+                    xs_all.add(x)
+        out = []
+        for x in sorted(xs_all):
+            nd = star if x == xs else self._on_step(y, t, s, x)
+            if nd is not None and nd.margin > 0.0:
+                nd.info["near_event"] = (index, float(x - xs))
+                out.append(nd)
+        return out, record
 
     # springs ----------------------------------------------------------------
     def _lambda_grid(self) -> BranchTrace:
@@ -344,11 +433,160 @@ class SheetTracer(Tracer):
                     r = self.reason(nd.info["margins"])
                     reasons[r] = reasons.get(r, 0) + 1
         nodes = list(grid.values())
+        info = {"solves": 0, "edge_reasons": reasons, "dlambda": h}
         if self.jammer is not None:
             self._finite_difference_elements(grid, h)
+        elif p.fans:
+            critical = self._critical_points(grid, h)
+            fanned = set()
+            for c, crit in enumerate(critical):
+                u_star = crit.pop("_u")
+                if crit["kind"] == "one_signed" and not crit["degenerate"]:
+                    if tuple(crit["cell"]) in fanned:
+                        crit["fan_nodes"] = 0   # a second zero in one cell: the first fan covers it
+                        continue
+                    fanned.add(tuple(crit["cell"]))
+                    crit["fan_nodes"] = self._fan(crit, u_star, c, h, nodes)
+            info["critical_points"] = critical
+        info["solves"] = self.n_solves
         end = max(reasons, key=reasons.get) if reasons else "closed"
-        return BranchTrace(self.sys, "direct" if self.jammer is None else "springs", nodes, end,
-                           {"solves": self.n_solves, "edge_reasons": reasons, "dlambda": h})
+        return BranchTrace(self.sys, "direct" if self.jammer is None else "springs", nodes, end, info)
+
+    # -- zeros of mu_min: critical points of L on the sheet ------------------
+    def _grad_l(self, u) -> np.ndarray:
+        """dL/dlambda (2,) at state u (the L row of du/dlambda)."""
+        return self.sys.dudlambda(u)[-1].copy()
+
+    def _solve_near(self, lam, u_from, lam_from):
+        u, _ = self.solve_at(np.asarray(lam, dtype=np.float64), u_from, u_from, lam_from)
+        return u
+
+    def _critical_points(self, grid: dict, h: float) -> list[dict]:
+        """Critical points of L(lambda_1, lambda_2) on the sheet.
+
+        There the whole tangent plane keeps L fixed, so the kept bars at fixed
+        cell have a two-dimensional motion space and a frictionless
+        self-stress: a one-signed one makes mu_min = 0 exactly at the point,
+        growing like the distance from it (V_2 ~ mu^2 around it).  Candidates
+        are the grid cells over whose corners both components of grad L change
+        sign; each is polished by Newton on grad L = 0 (Hessian by central
+        differences, step 1e-5 in lambda: truncation ~1e-10 relative) to
+        |step| < 1e-13.  A point is degenerate when |det H| < 1e-6 |H|^2 (a
+        curve of zeros: the sheet is floppy there).
+        """
+        out = []
+        cells = set()
+        for (a, b) in grid:
+            corners = [grid.get(c) for c in ((a, b), (a + 1, b), (a + 1, b + 1), (a, b + 1))]
+            if any(c is None for c in corners):
+                continue
+            g = np.array([c.info.setdefault("grad_L", self._grad_l(c.u)) for c in corners])
+            if (g[:, 0].min() <= 0.0 <= g[:, 0].max()) and (g[:, 1].min() <= 0.0 <= g[:, 1].max()):
+                cells.add((a, b))
+        for (a, b) in sorted(cells):
+            start = grid[(a, b)]
+            lam = 1.0 + h * np.array([a + 0.5, b + 0.5])
+            found = self._newton_critical(lam, start.u, start.lam, h)
+            if found is None:
+                continue
+            lam, u, H = found
+            x = (lam - 1.0) / h
+            if np.any(lam < 1.0) or any(np.max(np.abs(lam - c["lambda"])) < 1e-8 for c in out):
+                continue
+            kind, ratio = self.sys.kept_self_stress_sign(u)
+            det = float(np.linalg.det(H))
+            mg = self.margins(u, lam, include_lambda=False)
+            out.append({"lambda": lam.tolist(), "cell": [int(np.floor(x[0])), int(np.floor(x[1]))],
+                        "kind": kind, "stress_min_over_max": ratio, "det_hessian": det,
+                        "degenerate": bool(abs(det) < 1e-6 * float(np.sum(H * H))),
+                        "margin": float(self.margin_value(mg)), "L": float(u[-1]), "_u": u})
+        return out
+
+    def _newton_critical(self, lam, u, lam_u, h, eps: float = 1e-5, max_iter: int = 30):
+        lam = np.array(lam, dtype=np.float64)
+        u = self._solve_near(lam, u, lam_u)
+        if u is None:
+            return None
+        H = np.eye(2)
+        for _ in range(max_iter):
+            g = self._grad_l(u)
+            H = np.empty((2, 2))
+            for i in range(2):
+                e = np.zeros(2)
+                e[i] = eps
+                up, um = self._solve_near(lam + e, u, lam), self._solve_near(lam - e, u, lam)
+                if up is None or um is None:
+                    return None
+                H[:, i] = (self._grad_l(up) - self._grad_l(um)) / (2.0 * eps)
+            try:
+                step = -np.linalg.solve(H, g)
+            except np.linalg.LinAlgError:
+                return None
+            norm = float(np.max(np.abs(step)))
+            if norm > h:
+                step *= h / norm
+            u_new = self._solve_near(lam + step, u, lam)
+            if u_new is None:
+                return None
+            lam, u = lam + step, u_new
+            if norm < 1e-13:
+                return lam, u, H
+        return (lam, u, H) if float(np.max(np.abs(step))) < 1e-10 else None
+
+    def _fan(self, crit: dict, u_star: np.ndarray, index: int, h: float, nodes: list) -> int:
+        """Nodes on rays from a one-signed critical point across its grid cell.
+
+        The cell's square is covered by a fan: ``fan_rays`` equally spaced
+        directions plus the four corner directions, each ray sampled at
+        R 2^-k (k = 0..``fan_rings`` - 1) up to its distance R to the square's
+        boundary.  mu_min vanishes at the centre and grows linearly with the
+        distance, so the triangles (centre, ray j, ray j + 1) of the inner
+        ring carry V_2 ~ c mu^2 exactly for the piecewise-linear mu_min, and
+        the rings follow its curvature out to the cell edge.  Nodes get
+        ``info["fan"] = (index, ray, ring)`` (the centre ray = ring = -1) and
+        are appended to ``nodes``; returns how many were solved.
+        """
+        p = self.p
+        a, b = crit["cell"]
+        lam_c = np.asarray(crit["lambda"])
+        centre_x = lam_c - 1.0
+        lo, hi = h * np.array([a, b], dtype=float), h * np.array([a + 1, b + 1], dtype=float)
+        corners = [np.array([lo[0], lo[1]]), np.array([hi[0], lo[1]]), np.array([hi[0], hi[1]]),
+                   np.array([lo[0], hi[1]])]
+        angles = [2.0 * np.pi * j / p.fan_rays for j in range(p.fan_rays)]
+        angles += [float(np.arctan2(*(c - centre_x)[::-1]) % (2.0 * np.pi)) for c in corners]
+        angles = sorted(angles)
+        merged = [angles[0]]
+        for t in angles[1:]:
+            if t - merged[-1] > 1e-9:
+                merged.append(t)
+        if 2.0 * np.pi - merged[-1] + merged[0] <= 1e-9:
+            merged.pop()
+        centre = self._make(u_star, lam_c, None)
+        centre.info["fan"] = (index, -1, -1)
+        nodes.append(centre)
+        solved = 0
+        for j, t in enumerate(merged):
+            d = np.array([np.cos(t), np.sin(t)])
+            reach = np.inf
+            for axis in range(2):
+                if d[axis] > 1e-15:
+                    reach = min(reach, (hi[axis] - centre_x[axis]) / d[axis])
+                elif d[axis] < -1e-15:
+                    reach = min(reach, (lo[axis] - centre_x[axis]) / d[axis])
+            u_prev, lam_prev = centre.u, lam_c
+            for k in reversed(range(p.fan_rings)):
+                lam = lam_c + reach * 0.5 ** k * d
+                u = self._solve_near(lam, u_prev, lam_prev)
+                if u is None:
+                    break
+                nd = self._make(u, lam, None)
+                nd.info["fan"] = (index, j, p.fan_rings - 1 - k)
+                nodes.append(nd)
+                solved += 1
+                u_prev, lam_prev = u, lam
+        crit["rays"] = [float(t) for t in merged]
+        return solved
 
     def _make(self, u, lam, key) -> Node:
         mg = self.margins(u, lam, include_lambda=False)

@@ -58,13 +58,26 @@ class SpringNetworkParams(Params):
                            description="lambda grid spacing: m = 2 (both solvers) and m = 1 with solver springs")
     lambda_max: float = Field(3.0, gt=1.0, le=10.0, description="a branch is cut at this lambda (end 'lambda_max')")
     max_points: int = Field(20000, ge=2, le=10_000_000, description="most nodes per branch (end 'max_points')")
-    tension: Literal["spring", "frictional"] = Field(
-        "spring", description="judge 'kept contact in tension' on the bar network's self-stress, or on the frictional balance problem")
+    tension: Literal["spring", "frictional", "either"] = Field(
+        "spring", description="a branch ends where a kept contact would pull: judged on the bar network's "
+                              "self-stress (spring, the paper's spring network), on the frictional balance problem "
+                              "(frictional: no forces with f_n >= 0 at any mu), or where both say so (either: the "
+                              "spring network's domain continued past its tension ends while frictionally stable)")
     metric_box: bool = Field(True, description="configuration metric includes dL^2 of the cell side")
     newton_tol: float = Field(1e-12, gt=0.0, le=1e-6, description="Newton: max |r/s - lambda| at convergence")
     newton_max_iter: int = Field(20, ge=2, le=200)
     event_tol: float = Field(1e-9, gt=0.0, le=1e-2,
                              description="branch ends located by bisection to this step length (ds or lambda units)")
+    events: bool = Field(True, description="direct m = 1: insert a node at every zero of dL/ds (where the kept "
+                                           "contacts have a frictionless self-stress and mu_min may vanish)")
+    event_refine: int = Field(8, ge=0, le=40,
+                              description="direct m = 1: nodes at s* +- ds 2^-k, k = 1..event_refine, around each "
+                                          "zero of dL/ds, so the piecewise-linear mu_min follows its V shape")
+    fans: bool = Field(True, description="direct m = 2: find the critical points of L on each sheet (zeros of "
+                                         "mu_min) and cover their grid cells by fans of rays")
+    fan_rays: int = Field(16, ge=4, le=256, description="direct m = 2: equally spaced rays of a fan (plus the "
+                                                        "four corner directions of its cell)")
+    fan_rings: int = Field(6, ge=1, le=40, description="direct m = 2: nodes per ray at R 2^-k, k = 0..fan_rings - 1")
     spring_stiffness: float = Field(1.0, gt=0.0, le=1e4,
                                     description="springs: stiffness of the broken-pair springs relative to the contacts")
     v_low: float = Field(1e-16, gt=0.0, description="springs: lower edge of the V/N window")
@@ -77,7 +90,7 @@ class SpringNetworkParams(Params):
     def _consistent(self):
         if not self.v_low < self.v_high:
             raise ValueError(f"v_low ({self.v_low}) must be below v_high ({self.v_high})")
-        if self.solver == "springs" and self.tension == "frictional":
+        if self.solver == "springs" and self.tension != "spring":
             raise ValueError("solver 'springs' ends a branch where its one-sided contacts open, i.e. "
                              "tension 'spring'; use solver 'direct' for tension 'frictional'")
         return self
