@@ -3,7 +3,11 @@
 # which must be run first into the same database), mu_min of every branch
 # point with the exact LP estimator, and V_m(mu).
 #   families run experiments/n6_frictionless.yaml
-#   families run experiments/n6_spring_network.yaml
+#   families run experiments/n6_spring_network.yaml --executor process --workers 2
+# The small-mu behaviour is carried by the zeros of mu_min, which the
+# enumerator puts on nodes (docs/spring_network.md, "Zeros of mu_min"): m = 1
+# events at the sign changes of dL/ds refined to ds 2^-8 around each, m = 2
+# critical points of L covered by fans of 16 + 4 rays and 6 rings.
 name: n6_spring_network
 kind: spring_network
 seed: 0
@@ -14,16 +18,21 @@ enumerator:
   params:
     solver: direct
     ds: 5.0e-3        # m = 1: pseudo-arclength step (positions, L, lambda)
-    # m = 2: (lambda_1, lambda_2) grid spacing.  0.04 runs in ~14 min
-    # (serial, ~78k sheet points) and converges the total V_2 to <1%, but
-    # under-resolves the small patches where mu_min -> 0: the small-mu slope
-    # of V_2^(1/2) needs dlambda = 0.01 (16x the points; docs/spring_network.md).
-    dlambda: 4.0e-2
-    tension: spring
+    dlambda: 4.0e-2   # m = 2: (lambda_1, lambda_2) grid; fans resolve the zeros below it
+    tension: either   # continue past spring-tension ends while frictionally stable
+    events: true
+    event_refine: 8
+    fans: true
+    fan_rays: 16
+    fan_rings: 6
     metric_box: true
 stability: lp
 mu_grid: {low: 1.0e-4, high: 10.0, points: 51}
 measures: [configuration, parameter]
-slope_fit: {mu_low: 1.0e-3, mu_high: 3.0e-2}
+slope_fit:
+  - {mu_low: 1.0e-4, mu_high: 1.0e-2}
+  - {mu_low: 1.0e-4, mu_high: 1.0e-3}
+  - {mu_low: 1.0e-3, mu_high: 2.5e-2}
+prefactor_mu: 1.0e-3
 figures: [fig1b, fig2c, fig3]
 figure_dir: results

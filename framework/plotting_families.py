@@ -6,8 +6,9 @@ Each function has the signature of :attr:`ExperimentKind.plots`:
 from __future__ import annotations
 
 
+import matplotlib.pyplot as plt
 import numpy as np
-from sqlalchemy import select
+from sqlalchemy import func, select
 
 from framework.plotting import figure, save
 from framework.store import BranchPointRow, BranchRow, PackingRow, VolumeRow
@@ -64,13 +65,21 @@ def fig1b_lines(store, experiment, cfg, path):
         return save(fig, path)
     parent = _packing(store, pid)
     phis, q2s = [parent.phi], [parent.q2]
-    for k, b in enumerate(br for br in _branches(store, experiment.id, 1) if br.parent_packing_id == pid):
-        pts = _points(store, b.id)
+    lines = [br for br in _branches(store, experiment.id, 1) if br.parent_packing_id == pid]
+    colours = plt.get_cmap("tab20")(np.linspace(0.0, 1.0, max(len(lines), 1), endpoint=False))
+    starred = False
+    for k, b in enumerate(lines):
+        pts = sorted(_points(store, b.id), key=lambda t: t[0].arclength[0])
         x = [p.phi for _, p in pts]
         y = [p.q2 for _, p in pts]
         phis += x
         q2s += y
-        ax.plot(x, y, "-", lw=1.2, color=f"C{k % 10}", label=f"break {b.broken[0][:2]}" if k < 12 else None)
+        ax.plot(x, y, "-", lw=1.2, color=colours[k], label=f"break {b.broken[0][:2]}")
+        zeros = [p for bp, p in pts if bp.mu_min == 0.0]
+        if zeros:
+            ax.plot([p.phi for p in zeros], [p.q2 for p in zeros], "*", ms=7, color=colours[k], mec="k", mew=0.4,
+                    label=None if starred else r"$\mu_{\min} = 0$ (extremum of $L$)")
+            starred = True
     ax.plot([parent.phi], [parent.q2], "o", ms=12, mfc="none", mec="k", label="m = 0 parent")
     cs = cundall_strack_m1(store, parent.n)
     if cs:
@@ -90,14 +99,22 @@ def fig1b_lines(store, experiment, cfg, path):
 
 def fig2c_contour(store, experiment, cfg, path):
     """Fig. 2c: log10 mu_min over one m = 2 branch of the showcase parent
-    (the genuine branch with most points), on its (lambda_1, lambda_2) grid."""
+    (the genuine branch with most stable points), on its (lambda_1, lambda_2)
+    grid and fans, zeros of mu_min starred."""
     fig, ax = figure()
     pid = showcase_parent(store, experiment.id)
     sheets = [b for b in _branches(store, experiment.id, 2) if b.genuine and (pid is None or b.parent_packing_id == pid)]
     if not sheets:
         ax.text(0.5, 0.5, "no m = 2 branches stored", ha="center", transform=ax.transAxes)
         return save(fig, path)
-    b = max(sheets, key=lambda r: r.n_points)
+    # the sheet with most stable points (finite mu_min), as the paper's Fig. 2c shows one
+    # sheet's mu_min landscape around its zero
+    with store.sessions() as s:
+        q = (select(BranchPointRow.branch_id, func.count()).where(
+            BranchPointRow.branch_id.in_([b.id for b in sheets]), BranchPointRow.mu_min.is_not(None),
+            BranchPointRow.mu_min < 1e300).group_by(BranchPointRow.branch_id))
+        finite = dict(s.execute(q).all())
+    b = max(sheets, key=lambda r: (finite.get(r.id, 0), r.n_points))
     pts = _points(store, b.id)
     lam = np.array([bp.lambdas for bp, _ in pts])
     mu = np.array([np.nan if bp.mu_min is None else bp.mu_min for bp, _ in pts], dtype=float)
@@ -105,12 +122,16 @@ def fig2c_contour(store, experiment, cfg, path):
     if ok.sum() >= 3:
         tc = ax.tricontourf(lam[ok, 0], lam[ok, 1], np.log10(mu[ok]), levels=20, cmap="viridis")
         fig.colorbar(tc, ax=ax, label=r"$\log_{10}\mu_{\min}$")
-    ax.plot(lam[~ok, 0], lam[~ok, 1], "x", ms=3, color="0.5", label=r"$\mu_{\min} = \infty$ or 0")
+    inf = ~np.isfinite(mu)
+    ax.plot(lam[inf, 0], lam[inf, 1], "x", ms=3, color="0.5", label=r"$\mu_{\min} = \infty$")
+    zero = mu == 0.0
+    ax.plot(lam[zero, 0], lam[zero, 1], "*", ms=9, color="red", mec="k", mew=0.5,
+            label=r"$\mu_{\min} = 0$ (critical point of $L$)")
     ax.set_xlabel(r"$\lambda_1 = r/\sigma$ of " + f"{b.broken[0][:2]}")
     ax.set_ylabel(r"$\lambda_2 = r/\sigma$ of " + f"{b.broken[1][:2]}")
     ax.set_title(f"{experiment.name}: m = 2 branch {b.id} ({b.n_points} points, end: {b.end_reason})", fontsize=8)
     if (~ok).any():
-        ax.legend(fontsize=7)
+        ax.legend(fontsize=7, loc="best")
     return save(fig, path)
 
 
@@ -128,16 +149,21 @@ def fig3_volumes(store, experiment, cfg, path):
             continue
         mu = np.array([r.mu for r in sel])
         v = np.array([r.volume for r in sel]) ** (1.0 / m)
+        if meas.endswith("_all"):
+            # every branch, rattler and floppy-pair families included: context only
+            if meas == "configuration_all":
+                ax.loglog(mu, v, "-", lw=1.0, color=f"C{m - 1}", alpha=0.5, label=f"m = {m}, all branches")
+            continue
         fill = "full" if meas == "configuration" else "none"
         ax.loglog(mu, v, marks.get(m, "d") + ("-" if meas == "configuration" else ":"), ms=4, fillstyle=fill,
-                  color=f"C{m - 1}", label=f"m = {m}, {meas}")
+                  lw=0.8, color=f"C{m - 1}", label=f"m = {m}" + ("" if meas == "configuration" else f", {meas}"))
         if meas == "configuration":
-            k = len(mu) // 3
+            k = 0
             ax.loglog(mu, v[k] * mu / mu[k], "--", color="0.4", lw=0.8)
     ax.set_xlabel(r"$\mu$")
     ax.set_ylabel(r"$V_m(\mu)^{1/m}$")
-    ax.set_title(f"{experiment.name}: dashed lines have slope 1")
-    ax.legend(fontsize=7)
+    ax.set_title(f"{experiment.name}: genuine branches; dashed lines have slope 1", fontsize=9)
+    ax.legend(fontsize=7, title="configuration space unless named", title_fontsize=7)
     return save(fig, path)
 
 

@@ -91,7 +91,15 @@ class SpringNetworkConfig(ExperimentConfig):
     mu_grid: MuGrid = MuGrid()
     measures: list[Literal["configuration", "parameter"]] = Field(
         list(MEASURES), description="volumes to integrate: configuration space and/or lambda space")
-    slope_fit: SlopeFit = SlopeFit()
+    slope_fit: list[SlopeFit] = Field(
+        [SlopeFit()], description="mu ranges of the small-mu fits of log V_m^(1/m) against log mu (one or a list)")
+    prefactor_mu: float = Field(1e-3, gt=0.0, description="mu at which V_m(mu) / mu^m is reported "
+                                                         "(observable volume_prefactor; log-log interpolation)")
+
+    @field_validator("slope_fit", mode="before")
+    @classmethod
+    def _one_or_many(cls, v):
+        return [v] if isinstance(v, (dict, SlopeFit)) else v
 
     @field_validator("orders")
     @classmethod
@@ -344,11 +352,15 @@ class SpringNetworkKind(ExperimentKind):
                                         volume=float(v), n_branches=len(genuine)))
                         s.add(VolumeRow(experiment_id=experiment.id, m=m, mu=float(x), measure=f"{meas}_all",
                                         volume=float(va), n_branches=len(mine)))
-                    fit = small_mu_slope(mu, V, m, cfg.slope_fit.mu_low, cfg.slope_fit.mu_high)
-                    obs("volume_slope", fit["slope"], fit["points"], fit["error"], m=m, measure=meas,
-                        mu_low=fit["mu_low"], mu_high=fit["mu_high"])
+                    for rng in cfg.slope_fit:
+                        fit = small_mu_slope(mu, V, m, rng.mu_low, rng.mu_high)
+                        obs("volume_slope", fit["slope"], fit["points"], fit["error"], m=m, measure=meas,
+                            mu_low=fit["mu_low"], mu_high=fit["mu_high"])
+                        out["slope"].setdefault(meas, []).append(fit)
                     obs("volume_total", V[-1], len(genuine), m=m, measure=meas, mu=float(mu[-1]))
-                    out["slope"][meas] = fit
+                    pref = volume_prefactor(mu, V, m, cfg.prefactor_mu)
+                    obs("volume_prefactor", pref, len(genuine), m=m, measure=meas, mu=cfg.prefactor_mu)
+                    out.setdefault("prefactor", {})[meas] = pref
                     out.setdefault("V", {})[meas] = V.tolist()
                 if set(MEASURES) <= set(cfg.measures):
                     # shape difference of the two measures: V normalised at the top of the grid
@@ -360,6 +372,16 @@ class SpringNetworkKind(ExperimentKind):
                 summary["orders"][str(m)] = out
         summary["mu"] = mu.tolist()
         return summary
+
+
+def volume_prefactor(mu, V, m: int, at: float) -> float:
+    """V_m(mu) / mu^m at ``at``, interpolated linearly in (log mu, log V)
+    between the grid values either side (NaN outside the grid or where V = 0)."""
+    mu, V = np.asarray(mu, float), np.asarray(V, float)
+    ok = V > 0
+    if ok.sum() < 2 or not mu[ok].min() <= at <= mu[ok].max():
+        return math.nan
+    return float(np.exp(np.interp(math.log(at), np.log(mu[ok]), np.log(V[ok]))) / at ** m)
 
 
 #: A zero of mu_min is *linear* when mu_min at the innermost nodes around it
