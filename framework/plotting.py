@@ -163,6 +163,13 @@ def _fit_curves(store, fit_name, grid, n):
     return model, row, backbone, label
 
 
+def _m_color(m: int, width: int):
+    """One colour per saddle order (a colormap: 15 orders would repeat the 10-colour cycle)."""
+    import matplotlib
+
+    return matplotlib.colormaps["turbo"](0.05 + 0.9 * m / max(width - 1, 1))
+
+
 RATTLER_NOTE = "N' counting: N' ~ Binomial(N, 1 - r(mu)), r measured at N = {n0} (an input)"
 
 
@@ -179,7 +186,7 @@ def model_pm(store, experiment, cfg, path):
     p = model.mixed_probabilities(mu, n, backbone)
     fig, ax = figure()
     for m in range(p.shape[1]):
-        ax.plot(mu, p[:, m], color=f"C{m % 10}", lw=1)
+        ax.plot(mu, p[:, m], color=_m_color(m, p.shape[1]), lw=1)
     ax.set_xscale("log")
     ax.set_xlabel(r"$\mu$")
     ax.set_ylabel(r"$P_m(\mu)$")
@@ -221,11 +228,11 @@ def measured_pm(store, fit_names, ensemble, path):
             if counts[:, m].sum() == 0:
                 continue
             ax.errorbar(mu_u[ok], p[ok, m], yerr=err[ok, m], fmt=markers[m % len(markers)], ms=3, mfc="none",
-                        color=f"C{m % 10}", label=f"m = {m}")
+                        color=_m_color(m, counts.shape[1]), label=f"m = {m}")
         model, row, backbone, label = _fit_curves(store, name, grid, n)
         curves = model.mixed_probabilities(grid, n, backbone)
         for m in range(curves.shape[1]):
-            ax.plot(grid, curves[:, m], "-", color=f"C{m % 10}", lw=1)
+            ax.plot(grid, curves[:, m], "-", color=_m_color(m, curves.shape[1]), lw=1)
         ax.set_xscale("log")
         ax.set_xlabel(r"$\mu$")
         ax.set_title(f"{label}\nchi2/dof = {row.chi2:.0f}/{row.dof}", fontsize=8)
@@ -286,21 +293,23 @@ def z_of_mu(store, experiment, cfg, path):
                 x, y = np.array(pts).T
                 ok = _log_mu(x)
                 ax.plot(x[ok], y[ok], "x", color=f"C{k}", ms=4,
-                        label=f"{fit}, measured N' input" if k == 0 else None)
+                        label=f"{fit}, the target's measured N' as input" if k == 0 else None)
     for j, key in enumerate(sorted(resid, key=lambda t: (cfg.fits.index(t[0]), t[1], t[2]))):
         fit, n, kind = key
+        if kind == "measured" and (fit, n, "rattler_fraction") in resid:
+            continue                # the crosses above; its numbers are in the summary
         pts = sorted((p["mu"], v, e) for p, v, e in resid[key])
         mu, r, e = (np.array(x, dtype=float) for x in zip(*pts))
         ok = _log_mu(mu)
-        shift = 1.0 + 0.04 * (cfg.fits.index(fit) - (len(cfg.fits) - 1) / 2) + (0.015 if kind == "measured" else 0)
-        axr.errorbar(mu[ok] * shift, r[ok], yerr=e[ok], fmt="sD^ov"[ns.index(n) % 5] if kind != "measured" else "x",
+        shift = 1.0 + 0.04 * (cfg.fits.index(fit) - (len(cfg.fits) - 1) / 2)
+        axr.errorbar(mu[ok] * shift, r[ok], yerr=e[ok], fmt="sD^ov"[ns.index(n) % 5],
                      ls=styles[cfg.fits.index(fit) % 4], lw=0.7, ms=3, mfc="none", color=f"C{ns.index(n)}",
                      label=f"{fit} N={n}" + ("" if kind == "none" else f" ({kind})"))
     axr.axhline(0.0, color="k", lw=0.5)
     axr.set_xscale("log")
     axr.set_xlabel(r"$\mu$")
-    axr.set_ylabel("measured - predicted")
-    axr.legend(fontsize=4, ncol=3)
+    axr.set_ylabel("measured - predicted (bars: 1 SE)")
+    axr.legend(fontsize=5, ncol=2)
     ax.set_ylabel(rf"$\langle z \rangle$ ({cfg.z_measure})")
     note = ("\n" + RATTLER_NOTE.format(n0=n0)) if n0 is not None else ""
     ax.set_title(f"{experiment.name}: measured (symbols), predicted (lines){note}", fontsize=8)
