@@ -5,6 +5,7 @@ seconds (fits of ~10 x 15 histograms take milliseconds).
 """
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -282,6 +283,11 @@ def test_fit_and_prediction_kinds_store_inputs_and_hyperstatic_counts(db_url, wr
     good = summary["fit_backbone/n=24/rattler_fraction"]
     assert good["max_abs_residual"] < 0.05
     assert good["mean_abs_residual"] < summary["fit_all/n=24"]["mean_abs_residual"]
+    # the prediction carries the error propagated from delta's: positive, and a
+    # combined error can only widen the 2-SE band
+    pred = [o for o in store.observables(store.find_experiment("predict").id) if o.observable == "z_predicted"]
+    assert all(o.error > 0 for o in pred if 0.0 < json.loads(o.parameters)["mu"] < 5)
+    assert good["within_2se_combined"] >= good["within_2se"]
     for f in ("fit_backbone_fig4a", "fit_backbone_fit_diagnostics", "fit_backbone_fit_rows", "predict_fig4b",
               "predict_fig4c", "predict_fit_diagnostics"):
         assert (tmp_path / "figs" / f"{f}.png").stat().st_size > 1000

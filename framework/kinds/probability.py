@@ -244,7 +244,7 @@ class ZPrediction(ExperimentKind):
         fits = {}
         for f in cfg.fits:
             row = stored_fit(store, f)
-            fits[f] = {"model": row.model, "params": {**row.model_params, **row.fitted},
+            fits[f] = {"model": row.model, "params": {**row.model_params, **row.fitted}, "errors": row.errors or {},
                        "info": {"backbone": (row.info or {}).get("backbone")},
                        "ensemble": store.find_experiment(f).config["ensemble"]["experiment"]}
         for k, e in enumerate(cfg.ensembles):
@@ -268,29 +268,25 @@ class ZPrediction(ExperimentKind):
         rows = []
         for name, spec in unit.payload["fits"].items():
             model = registry.create("probability", spec["model"], spec["params"])
-            if not model.counts_backbone:
-                predictions = {"none": model.mean_z(mus, n)}
-            else:
-                if "rattler_fraction" in cfg.backbone_inputs and not spec["info"]["backbone"]:
-                    raise ConfigError("<config>", [f"fit {name!r} stores no backbone sizes (re-run it)"])
-                predictions = {}
-                for kind in cfg.backbone_inputs:
-                    bb = backbone_input(kind, spec["info"], spec["ensemble"], mus, n, mu, n_prime,
-                                        unit.payload["experiment"])
-                    predictions[kind] = model.mean_z(mus, n, bb)
-            for kind, pred in predictions.items():
+            if model.counts_backbone and "rattler_fraction" in cfg.backbone_inputs and not spec["info"]["backbone"]:
+                raise ConfigError("<config>", [f"fit {name!r} stores no backbone sizes (re-run it)"])
+            inputs = cfg.backbone_inputs if model.counts_backbone else ["none"]
+            for kind in inputs:
+                bb = None if kind == "none" else backbone_input(kind, spec["info"], spec["ensemble"], mus, n, mu,
+                                                                n_prime, unit.payload["experiment"])
+                pred, pred_err = _propagated(registry, spec, lambda mdl: mdl.mean_z(mus, n, bb))
                 for i, x in enumerate(mus):
                     rows.append((name, n, float(x), kind, float(meas[i]), float(err[i]), float(pred[i]),
-                                 int(count[i])))
+                                 float(pred_err[i]), int(count[i])))
         return rows
 
     def persist(self, session, experiment, unit_row, result):
-        for name, n, mu, kind, meas, err, pred, count in result:
+        for name, n, mu, kind, meas, err, pred, pred_err, count in result:
             p = parameters_key(fit=name, n=n, mu=mu, input=kind)
             session.add(Observable(experiment_id=experiment.id, observable="z_measured", parameters=p,
                                    value=meas, error=err, count=count))
             session.add(Observable(experiment_id=experiment.id, observable="z_predicted", parameters=p,
-                                   value=pred, error=0.0, count=count))
+                                   value=pred, error=pred_err, count=count))
             session.add(Observable(experiment_id=experiment.id, observable="z_residual", parameters=p,
                                    value=meas - pred, error=err, count=count))
 
@@ -300,24 +296,47 @@ class ZPrediction(ExperimentKind):
     plots = {}
 
 
+def _propagated(registry, spec, predict):
+    """``predict(model)`` at the fitted parameters, and its standard error from
+    the fit's parameter errors (each parameter shifted by +-1 error, central
+    difference, added in quadrature: no correlations, one parameter here)."""
+    create = lambda params: registry.create("probability", spec["model"], params)  # noqa: E731
+    value = predict(create(spec["params"]))
+    var = np.zeros_like(value)
+    for k, e in (spec.get("errors") or {}).items():
+        hi = predict(create({**spec["params"], k: spec["params"][k] + e}))
+        lo = predict(create({**spec["params"], k: spec["params"][k] - e}))
+        var += ((hi - lo) / 2.0) ** 2
+    return value, np.sqrt(var)
+
+
 def residual_summary(store, experiment_id) -> dict:
-    """Per ``fit/n=N[/input]``: mean and max |residual|, the number of mu and the
+    """Per ``fit/n=N[/input]``: mean and max |residual|, the number of mu, the
     fraction of mu whose residual lies within two standard errors of the
-    measured mean."""
+    measured mean (``within_2se``), and within two combined errors
+    sqrt(SE_measured^2 + SE_predicted^2) (``within_2se_combined``; the
+    prediction's error comes from the fitted parameters' errors only)."""
     import json
 
     out = {}
+    pred_err = {}
     for o in store.observables(experiment_id):
-        if o.observable != "z_residual":
+        if o.observable not in ("z_residual", "z_predicted"):
             continue
         p = json.loads(o.parameters)
         key = f"{p['fit']}/n={p['n']}" + ("" if p.get("input", "none") == "none" else f"/{p['input']}")
-        out.setdefault(key, []).append((abs(o.value), o.error))
+        if o.observable == "z_predicted":
+            pred_err[(key, p["mu"])] = o.error
+        else:
+            out.setdefault(key, []).append((p["mu"], abs(o.value), o.error))
     summary = {}
     for k, v in out.items():
-        r, e = np.array(v).T
+        r = np.array([x[1] for x in v])
+        e = np.array([x[2] for x in v])
+        ep = np.array([pred_err.get((k, x[0]), 0.0) for x in v])
         summary[k] = {"mean_abs_residual": float(np.mean(r)), "max_abs_residual": float(np.max(r)),
-                      "within_2se": float(np.mean(r <= 2 * e)), "points": len(v)}
+                      "within_2se": float(np.mean(r <= 2 * e)),
+                      "within_2se_combined": float(np.mean(r <= 2 * np.hypot(e, ep))), "points": len(v)}
     return summary
 
 
