@@ -14,6 +14,8 @@ counted at finite mu), and
 
 computed exactly for the piecewise-linear interpolants (intervals of a
 segment; Sutherland-Hodgman clipping of a triangle by two half-planes).
+On a sheet the element is interpolated as J^-2 linear (:func:`_mean_element`),
+which holds the 1/sqrt(distance) divergence of J at a fold in lambda.
 This is second-order accurate in the grid spacing where mu_min and J are
 smooth, and V(inf) is the trapezoidal measure of the branch clipped at its
 ends.  Summing over branches and parents is done by the caller.
@@ -148,14 +150,54 @@ def _clip(poly, n, col, thr, keep_below, out):
 
 
 @njit(cache=True)
+def _g(w):
+    """Second antiderivative of w^(-1/2): g(w) = (4/3) w^(3/2)."""
+    return (4.0 / 3.0) * w * math.sqrt(w)
+
+
+@njit(cache=True)
+def _dd1(x, y):
+    """g[x, y] (first divided difference), x <= y; g'((x + y)/2) when close."""
+    if y - x > 1e-4 * y:
+        return (_g(y) - _g(x)) / (y - x)
+    return 2.0 * math.sqrt(0.5 * (x + y))
+
+
+@njit(cache=True)
+def _mean_element(j1, j2, j3):
+    """Mean of the measure element over a triangle from its vertex values.
+
+    The element is interpolated as J = w^(-1/2) with w = J^-2 linear, not J
+    linear: near a fold of a sheet in lambda, J ~ 1/sqrt(d) (d the distance
+    to the fold) while J^-2 ~ d is linear, so a node close to a fold no
+    longer lends its near-infinite J to a whole triangle (a cell of 2e5 was
+    seen with linear J).  Where J is smooth the two agree to second order.
+    Exact for linear w: the mean of f(w) over a triangle is 2 f[w1, w2, w3]
+    integrated twice, i.e. 2 g[w1, w2, w3] with g'' = f.  A vertex with
+    J <= 0 (no element) falls back to the linear mean."""
+    if not (j1 > 0.0 and j2 > 0.0 and j3 > 0.0):
+        return (j1 + j2 + j3) / 3.0
+    w1, w2, w3 = 1.0 / (j1 * j1), 1.0 / (j2 * j2), 1.0 / (j3 * j3)
+    if w1 > w2:
+        w1, w2 = w2, w1
+    if w2 > w3:
+        w2, w3 = w3, w2
+    if w1 > w2:
+        w1, w2 = w2, w1
+    if w3 - w1 > 1e-4 * w3:
+        return 2.0 * (_dd1(w2, w3) - _dd1(w1, w2)) / (w3 - w1)
+    return 1.0 / math.sqrt(w2)   # 2 * g''(w) / 2
+
+
+@njit(cache=True)
 def _poly_integral(poly, n, use_element):
-    """Integral of the linear attribute J (col 4) over a convex polygon,
-    or its area when not ``use_element``."""
+    """Integral of the measure element J (col 4; :func:`_mean_element`) over
+    a convex polygon, or its area when not ``use_element``."""
     total = 0.0
     for k in range(1, n - 1):
         a, b, c = poly[0], poly[k], poly[k + 1]
         area = 0.5 * abs((b[0] - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (b[1] - a[1]))
-        w = (a[4] + b[4] + c[4]) / 3.0 if use_element else 1.0
+        w = _mean_element(a[4], b[4], c[4]) if use_element else 1.0
         total += area * w
     return total
 

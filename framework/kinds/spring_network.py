@@ -412,6 +412,8 @@ def classify_zeros(br, mus) -> set:
     nodes, isolated = br.nodes, set()
     if br.system.m == 1:
         for index, ev in enumerate(br.info.get("events", [])):
+            if ev["kind"] != "one_signed":
+                continue   # a mixed self-stress: mu_min > 0 there, no zero to classify
             near = {}
             for i, nd in enumerate(nodes):
                 if nd.info.get("near_event", (None,))[0] == index:

@@ -71,6 +71,8 @@ class Tracer:
         self.jammer = jammer   # SpringJammer for solver "springs"
         self.box_weight = 1.0 if params.metric_box else 0.0
         self.n_solves = 0
+        # sheets (a lambda grid) cannot pass a fold: see SheetTracer.trace
+        self.fold_sign = None
 
     # -- margins ------------------------------------------------------------
     def margins(self, u: np.ndarray, lam, include_lambda: bool) -> dict:
@@ -87,16 +89,23 @@ class Tracer:
             # frictional LP is solved only where the spring margin has run out)
             out["frictional"] = self.sys.frictional_margin(u)
             out["tension"] = max(out.get("tension", -np.inf), out["frictional"])
+        if self.fold_sign is not None:
+            out["fold"] = self.fold_sign * self.sys.fold_indicator(u)
         return out
 
-    @staticmethod
-    def margin_value(mg: dict) -> float:
-        return min(v for k, v in mg.items() if k in ("gap", "recontact", "tension"))
+    #: the margins whose minimum decides inside / outside
+    MARGINS = ("gap", "recontact", "tension", "fold")
 
-    @staticmethod
-    def reason(mg: dict) -> str:
+    @classmethod
+    def margin_value(cls, mg: dict) -> float:
+        return min(v for k, v in mg.items() if k in cls.MARGINS)
+
+    @classmethod
+    def reason(cls, mg: dict) -> str:
         """Which end a state beyond the branch has reached."""
-        worst = min(("gap", "recontact", "tension"), key=lambda k: mg.get(k, np.inf))
+        worst = min(cls.MARGINS, key=lambda k: mg.get(k, np.inf))
+        if worst == "fold":
+            return "singular"
         if worst in ("gap", "recontact"):
             return "contact"
         if "pressure" in mg and "frictional" not in mg and mg["pressure"] < abs(mg["f_min"]):
@@ -400,6 +409,14 @@ class SheetTracer(Tracer):
         p = self.p
         h = p.dlambda
         u0 = self.parent_state()
+        if p.tension != "spring":
+            # A fold of the sheet in lambda (the constraint Jacobian at fixed lambda
+            # turns singular) is an edge of the grid: beyond it Newton can only land
+            # on the far side of the fold, with a measure element that diverges
+            # there (a 2e5 cell was seen).  The spring margin already vanishes at a
+            # fold (P = 0); the frictional one does not, so the sign of det J
+            # relative to the parent's is a margin of its own in the other modes.
+            self.fold_sign = float(np.sign(self.sys.fold_indicator(u0))) or 1.0
         start = self._make(u0, np.ones(2), (0, 0))
         start.margin = max(start.margin, 0.0)
         start.inside = True

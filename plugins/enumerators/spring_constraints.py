@@ -214,6 +214,13 @@ class ConstraintSystem:
             J[c, a] = -1.0
         return J
 
+    def fold_indicator(self, u: np.ndarray) -> float:
+        """det J / prod |rows of J| (Hadamard ratio) of the constraint
+        Jacobian at fixed lambda: in [-1, 1], zero exactly at a fold of the
+        branch in lambda, changing sign across it."""
+        J = self.jacobian(u)
+        return float(np.linalg.det(J) / np.prod(np.linalg.norm(J, axis=1)))
+
     def dudlambda(self, u: np.ndarray) -> np.ndarray:
         """Tangent of the branch at fixed gauge: du/dlambda, (2N' + 1) x m."""
         return -np.linalg.solve(self.jacobian(u), self.jacobian_lambda())

@@ -70,14 +70,17 @@ class SpringNetworkParams(Params):
                              description="branch ends located by bisection to this step length (ds or lambda units)")
     events: bool = Field(True, description="direct m = 1: insert a node at every zero of dL/ds (where the kept "
                                            "contacts have a frictionless self-stress and mu_min may vanish)")
-    event_refine: int = Field(8, ge=0, le=40,
+    event_refine: int = Field(8, ge=2, le=40,
                               description="direct m = 1: nodes at s* +- ds 2^-k, k = 1..event_refine, around each "
-                                          "zero of dL/ds, so the piecewise-linear mu_min follows its V shape")
+                                          "zero of dL/ds, so the piecewise-linear mu_min follows its V shape "
+                                          "(at least 2: the two innermost offsets tell a linear zero from an "
+                                          "isolated one)")
     fans: bool = Field(True, description="direct m = 2: find the critical points of L on each sheet (zeros of "
                                          "mu_min) and cover their grid cells by fans of rays")
     fan_rays: int = Field(16, ge=4, le=256, description="direct m = 2: equally spaced rays of a fan (plus the "
                                                         "four corner directions of its cell)")
-    fan_rings: int = Field(6, ge=1, le=40, description="direct m = 2: nodes per ray at R 2^-k, k = 0..fan_rings - 1")
+    fan_rings: int = Field(6, ge=2, le=40, description="direct m = 2: nodes per ray at R 2^-k, k = 0..fan_rings - 1 "
+                                                       "(at least 2: rings 0 and 1 tell a linear zero from an isolated one)")
     spring_stiffness: float = Field(1.0, gt=0.0, le=1e4,
                                     description="springs: stiffness of the broken-pair springs relative to the contacts")
     v_low: float = Field(1e-16, gt=0.0, description="springs: lower edge of the V/N window")
