@@ -92,8 +92,8 @@ def fig1b_lines(store, experiment, cfg, path):
             ax.plot([r.phi for r in sel], [r.q2 for r in sel], "^", ms=4, mfc="none", label=f"CS m = 1, mu = {mu:g}")
     ax.set_xlabel(r"$\phi_J^m$")
     ax.set_ylabel(r"$q_2$")
-    ax.set_title(f"{experiment.name}: m = 1 branches of packing {pid} (N = {parent.n})")
-    ax.legend(fontsize=6, ncol=2)
+    ax.set_title(f"{experiment.name}: m = 1 branches of packing {pid} (N = {parent.n})", fontsize=9)
+    ax.legend(fontsize=6, ncol=2, loc="best")
     return save(fig, path)
 
 
