@@ -201,6 +201,31 @@ def test_sheet_volume_exact_for_linear_data():
     assert np.allclose(sheet_volume(tris, mu, use_element=False), width * 0.5, atol=1e-12)
 
 
+def test_sheet_element_interpolation_holds_a_fold_singularity():
+    """The sheet quadrature takes J^-2 linear on a triangle (near a fold of
+    the sheet in lambda J ~ 1/sqrt(d), so J^-2 ~ d is linear).  Checked
+    against a 200 x 200 midpoint subdivision of the triangle (error ~1e-4 of
+    the mean for these values): a vertex with J = 1e7 must not lend its
+    value to the triangle; constant J is exact; smooth J agrees with the
+    linear mean to second order in the variation."""
+    from framework.volumes import _mean_element
+
+    def reference(j):
+        w = 1.0 / np.asarray(j, float) ** 2
+        n = 200
+        a, b = np.meshgrid((np.arange(n) + 0.5) / n, (np.arange(n) + 0.5) / n)
+        # map the unit square onto the triangle (Duffy), with its Jacobian 1 - a
+        x, y = a, b * (1.0 - a)
+        ww = w[0] * (1 - x - y) + w[1] * x + w[2] * y
+        return float(np.sum(ww ** -0.5 * (1.0 - a)) / np.sum(1.0 - a))
+
+    for j in [(1e7, 1.0, 1.2), (1.0, 2.0, 3.0), (0.3, 40.0, 2.0)]:
+        assert _mean_element(*j) == pytest.approx(reference(j), rel=1e-3)
+    assert _mean_element(2.0, 2.0, 2.0) == 2.0
+    smooth = (1.0, 1.01, 0.995)
+    assert abs(_mean_element(*smooth) - np.mean(smooth)) < 1e-4
+
+
 def test_slope_fit_recovers_power():
     mu = np.logspace(-4, 0, 41)
     fit = small_mu_slope(mu, 7.0 * mu ** 2, 2, 1e-3, 1e-2)
