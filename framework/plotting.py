@@ -186,7 +186,9 @@ def model_pm(store, experiment, cfg, path):
     p = model.mixed_probabilities(mu, n, backbone)
     fig, ax = figure()
     for m in range(p.shape[1]):
-        ax.plot(mu, p[:, m], color=_m_color(m, p.shape[1]), lw=1)
+        ax.plot(mu, p[:, m], color=_m_color(m, p.shape[1]), lw=1,
+                label=f"m = {m}" if m in (0, 1, p.shape[1] - 1) else None)
+    ax.legend(fontsize=6, title="peaks move right with m", title_fontsize=6)
     ax.set_xscale("log")
     ax.set_xlabel(r"$\mu$")
     ax.set_ylabel(r"$P_m(\mu)$")

@@ -291,3 +291,22 @@ def test_fit_and_prediction_kinds_store_inputs_and_hyperstatic_counts(db_url, wr
     for f in ("fit_backbone_fig4a", "fit_backbone_fit_diagnostics", "fit_backbone_fit_rows", "predict_fig4b",
               "predict_fig4c", "predict_fit_diagnostics"):
         assert (tmp_path / "figs" / f"{f}.png").stat().st_size > 1000
+
+
+def test_outside_model_error_refuses_before_anything_is_written(db_url, write_yaml, capsys):
+    from framework.cli import main
+
+    store = Store(db_url)
+    mu_k, np_k, m_k = draw_packings(backbone_model(), MU[::3], 12, 50, rattler_fractions(MU[::3]), seed=1)
+    m_k[0] = -1                                  # one hyperstatic packing
+    stored_ensemble(store, "ens", 12, mu_k, np_k, m_k)
+    path = write_yaml("""
+        name: strict
+        kind: probability_fit
+        ensemble: {experiment: ens, n: 12}
+        model: {name: power_series, params: {counting: backbone}}
+        outside_model: error
+        """)
+    assert main(["--db", db_url, "run", str(path), "--no-progress"]) == 2
+    assert "hyperstatic 1" in capsys.readouterr().err
+    assert store.find_experiment("strict") is None

@@ -116,7 +116,18 @@ class ProbabilityFit(ExperimentKind):
     description = "fit a ProbabilityModel to the P_m(mu) histograms of a stored ensemble"
 
     def check(self, cfg, store):
-        ensemble_samples(store, cfg.ensemble)
+        """Before anything is written: the ensemble exists, and with
+        ``outside_model: error`` every packing lies inside the model's range."""
+        from framework.plugins import default_registry
+
+        mu, m, _, n_prime = ensemble_samples(store, cfg.ensemble)
+        if cfg.outside_model == "error":
+            inside, report = model_samples(cfg.model.create("probability", default_registry()), mu, m, n_prime,
+                                           cfg.ensemble.n)
+            if not inside.all():
+                raise ConfigError("<config>", [f"{int((~inside).sum())} packings lie outside the model's range "
+                                               f"(hyperstatic {report['hyperstatic']}, above m_max "
+                                               f"{report['above_m_max']}); outside_model: error refuses to fit"])
 
     def units(self, cfg, store):
         mu, m, _, n_prime = ensemble_samples(store, cfg.ensemble)
@@ -125,11 +136,7 @@ class ProbabilityFit(ExperimentKind):
     def execute(self, cfg, unit, registry):
         mu, m, n_prime, n = unit.payload["mu"], unit.payload["m"], unit.payload["n_prime"], cfg.ensemble.n
         model = cfg.model.create("probability", registry)
-        inside, report = model_samples(model, mu, m, n_prime, n)
-        if cfg.outside_model == "error" and not inside.all():
-            raise ConfigError("<config>", [f"{int((~inside).sum())} packings lie outside the model's range "
-                                           f"(hyperstatic {report['hyperstatic']}, above m_max "
-                                           f"{report['above_m_max']}); outside_model: error refuses to fit"])
+        inside, report = model_samples(model, mu, m, n_prime, n)   # check() refused outside_model: error
         mu_r, np_r, counts = backbone_histograms(mu[inside], n_prime[inside], m[inside], n)
         result = model.fit(mu_r, counts, n, np_r)
         dropped = {int(k): int(v) for k, v in zip(*np.unique(m[~inside], return_counts=True))}
