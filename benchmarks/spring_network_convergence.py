@@ -10,15 +10,14 @@ DB_URL must hold ``n6_frictionless`` (the parents).  The shipped
 experiment (``sn_conv_<variant>``) so that ``families compare`` sets any two
 side by side; the table printed here gives, per variant, the relative change
 of V_m(mu)/mu^m at the experiment's ``prefactor_mu`` against the shipped
-settings, the slopes, and the run's wall seconds (serial, or a pool of W
-worker processes).
+settings, the slopes, and the run's unit seconds (as stored in work_units;
+units run serially or on a pool of W worker processes).
 """
 from __future__ import annotations
 
 import copy
 import os
 import sys
-import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
@@ -58,13 +57,16 @@ def main(url: str, families: list[int], workers: int = 1) -> None:
         raw["enumerator"]["params"].update(change)
         raw.pop("figures", None)
         cfg = parse_config(raw, SHIPPED, kinds, reg)
-        t0 = time.perf_counter()
         executor = ProcessExecutor(workers) if workers > 1 else SerialExecutor()
         exp = run_experiment(cfg, store, executor, progress=False, registry=reg, figures=False)
-        wall = time.perf_counter() - t0
+        # unit seconds as stored: the run's cost, also when it was resumed from the store
+        _, cost = store.sql("select sum(seconds) from work_units where experiment_id = :e", {"e": exp.id})
+        wall = float(cost[0][0] or 0.0)
         obs = {(o.observable, o.parameters): o for o in store.observables(exp.id)}
-        pref = {m: next(o.value for (k, p), o in obs.items() if k == "volume_prefactor"
-                        and f'"m": {m}' in p and '"measure": "configuration"' in p) for m in (1, 2)}
+        # no volume_prefactor observable: V_m = 0 at prefactor_mu (NaN)
+        pref = {m: next((o.value for (k, p), o in obs.items() if k == "volume_prefactor"
+                         and f'"m": {m}' in p and '"measure": "configuration"' in p), float("nan"))
+                for m in (1, 2)}
         slopes = {(m, o.parameters): o.value for (k, p), o in obs.items() if k == "volume_slope"
                   and '"measure": "configuration"' in p for m in (1, 2) if f'"m": {m}' in p}
         rows[name] = (pref, slopes, wall, change)

@@ -7,7 +7,7 @@
 # The small-mu behaviour is carried by the zeros of mu_min, which the
 # enumerator puts on nodes (docs/spring_network.md, "Zeros of mu_min"): m = 1
 # events at the sign changes of dL/ds refined to ds 2^-8 around each, m = 2
-# critical points of L covered by fans of 16 + 4 rays and 6 rings.
+# critical points of L covered by fans of 32 + 4 rays and 6 rings.
 name: n6_spring_network
 kind: spring_network
 seed: 0
@@ -23,7 +23,7 @@ enumerator:
     events: true
     event_refine: 8
     fans: true
-    fan_rays: 16
+    fan_rays: 32
     fan_rings: 6
     metric_box: true
 stability: lp

@@ -317,9 +317,9 @@ def test_m2_linear_zero_gives_volume_c_mu_squared(parents, lp_estimator):
     self-stress, mu_min = h(theta) r to first order, so V_2(mu) = c mu^2 with
     c = J / 2 * integral dtheta / h(theta)^2 (J the Gram element there).  c is
     computed independently from 128 rays at r = 1e-6 (each point solved by
-    Newton, mu_min by the LP); the fan's 20-ray triangulation must match it to
-    3% (linear interpolation of mu_min between rays: error O(dtheta^2), ~1%
-    measured) at mu = 1e-7 and 1e-6."""
+    Newton, mu_min by the LP); the fan's 36-ray triangulation (32 + 4 corner
+    directions) must match it to 2% (linear interpolation of mu_min between
+    rays: error O(dtheta^2)) at mu = 1e-7 and 1e-6."""
     from framework.kinds.spring_network import _sheet_triangles, classify_zeros
     from plugins.enumerators.continuation import SheetTracer
 
@@ -364,7 +364,7 @@ def test_m2_linear_zero_gives_volume_c_mu_squared(parents, lp_estimator):
     mu = np.array([1e-7, 1e-6])
     V = sheet_volume(tris, mu)
     assert crit["kind"] == "one_signed" and not crit["degenerate"]
-    assert np.allclose(V / mu ** 2, c, rtol=0.03), (V / mu ** 2, c)
+    assert np.allclose(V / mu ** 2, c, rtol=0.02), (V / mu ** 2, c)
 
 
 def test_lp_frictionless_certificate_with_round_off_negative_is_cleaned(parents, lp_estimator, monkeypatch):

@@ -77,8 +77,9 @@ class SpringNetworkParams(Params):
                                           "isolated one)")
     fans: bool = Field(True, description="direct m = 2: find the critical points of L on each sheet (zeros of "
                                          "mu_min) and cover their grid cells by fans of rays")
-    fan_rays: int = Field(16, ge=4, le=256, description="direct m = 2: equally spaced rays of a fan (plus the "
-                                                        "four corner directions of its cell)")
+    fan_rays: int = Field(32, ge=4, le=256, description="direct m = 2: equally spaced rays of a fan (plus the "
+                                                        "four corner directions of its cell); V_2/mu^2 moves by "
+                                                        "4.3% from 16 to 32 rays (docs/spring_network.md)")
     fan_rings: int = Field(6, ge=2, le=40, description="direct m = 2: nodes per ray at R 2^-k, k = 0..fan_rings - 1 "
                                                        "(at least 2: rings 0 and 1 tell a linear zero from an isolated one)")
     spring_stiffness: float = Field(1.0, gt=0.0, le=1e4,
