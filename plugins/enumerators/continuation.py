@@ -497,7 +497,7 @@ class SheetTracer(Tracer):
             corners = [grid.get(c) for c in ((a, b), (a + 1, b), (a + 1, b + 1), (a, b + 1))]
             if any(c is None for c in corners):
                 continue
-            g = np.array([c.info.setdefault("grad_L", self._grad_l(c.u)) for c in corners])
+            g = np.array([c.info["grad_L"] for c in corners])
             if (g[:, 0].min() <= 0.0 <= g[:, 0].max()) and (g[:, 1].min() <= 0.0 <= g[:, 1].max()):
                 cells.add((a, b))
         for (a, b) in sorted(cells):
@@ -608,13 +608,15 @@ class SheetTracer(Tracer):
     def _make(self, u, lam, key) -> Node:
         mg = self.margins(u, lam, include_lambda=False)
         value = self.margin_value(mg)
+        info = {"margins": mg}
         if self.jammer is None:
             T = self.sys.dudlambda(u)
             jc = self.gram_element(T)
+            info["grad_L"] = T[-1].copy()   # dL/dlambda: the critical points of L are zeros of mu_min
         else:
             jc = np.nan  # filled by finite differences once the grid is known
         return Node(u, np.array(lam, dtype=np.float64), [float(lam[0] - 1.0), float(lam[1] - 1.0)],
-                    jc, 1.0, value, value > 0.0, key, {"margins": mg})
+                    jc, 1.0, value, value > 0.0, key, info)
 
     def _finite_difference_elements(self, grid: dict, h: float) -> None:
         """Springs solver: T = du/dlambda by (central where possible)
