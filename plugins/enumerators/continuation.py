@@ -294,8 +294,8 @@ class LineTracer(Tracer):
         self-stress is a frictionless jammed state, mu_min = 0 exactly there
         and linear in |s - s*| on both sides; a mixed one leaves mu_min > 0.
         The zero is found by Brent's method on the L component of the
-        corrected tangent (to ``event_tol`` in s, or 1e-14 when that is
-        looser), and nodes at s* +- ds 2^-k (k = 1..``event_refine``) are
+        corrected tangent (to 1e-14 in s, or ``event_tol`` if that is
+        tighter), and nodes at s* +- ds 2^-k (k = 1..``event_refine``) are
         added inside the step so that the piecewise-linear mu_min of
         :mod:`framework.volumes` follows the V around the zero.  Each of these
         nodes carries ``info["near_event"] = (index, s - s*)``.  Returns
@@ -411,11 +411,12 @@ class SheetTracer(Tracer):
         u0 = self.parent_state()
         if p.tension != "spring":
             # A fold of the sheet in lambda (the constraint Jacobian at fixed lambda
-            # turns singular) is an edge of the grid: beyond it Newton can only land
-            # on the far side of the fold, with a measure element that diverges
-            # there (a 2e5 cell was seen).  The spring margin already vanishes at a
+            # turns singular) is an edge of the grid: past it a Newton solve can only
+            # land on the sheet's far side.  The spring margin already vanishes at a
             # fold (P = 0); the frictional one does not, so the sign of det J
             # relative to the parent's is a margin of its own in the other modes.
+            # (Nodes just inside a fold, where J ~ 1/sqrt(d), are the quadrature's
+            # business: framework.volumes interpolates J^-2.)
             self.fold_sign = float(np.sign(self.sys.fold_indicator(u0))) or 1.0
         start = self._make(u0, np.ones(2), (0, 0))
         start.margin = max(start.margin, 0.0)
