@@ -21,7 +21,7 @@ from pathlib import Path
 
 from framework.config import ConfigError
 from framework.plugins import UnknownPlugin
-from framework.store import StoreError
+from framework.store import ReadOnlyQuery, StoreError
 
 USAGE_ERROR = 2
 
@@ -240,6 +240,8 @@ def cmd_query(args) -> int:
     store = Store(args.db)
     try:
         cols, rows = store.sql(statement, params)
+    except ReadOnlyQuery as exc:
+        return _fail(f"{exc} (families query only reads; the tables are documented in docs/database.md)")
     except Exception as exc:  # SQL errors are the user's input
         return _fail(f"query failed: {exc.__class__.__name__}: {str(exc).splitlines()[0]}")
     print_rows(cols, rows, args.format)

@@ -39,6 +39,20 @@ from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, sessionmaker
 DEFAULT_DB = "sqlite:///families.db"
 
 
+class ReadOnlyQuery(PermissionError):
+    """A raw SQL statement tried to write (see :meth:`Store.sql`)."""
+
+
+def _read_only_authorizer(action, *_):
+    """sqlite3 authorizer for raw queries: reading actions only (SELECT, column
+    reads, functions, recursive CTEs); anything else, ATTACH included, is denied."""
+    import sqlite3
+
+    allowed = (sqlite3.SQLITE_SELECT, sqlite3.SQLITE_READ, sqlite3.SQLITE_FUNCTION,
+               getattr(sqlite3, "SQLITE_RECURSIVE", -1))
+    return sqlite3.SQLITE_OK if action in allowed else sqlite3.SQLITE_DENY
+
+
 class StoreError(RuntimeError):
     """The database cannot be opened or used (the CLI exits with code 2)."""
 
@@ -297,12 +311,37 @@ class Store:
                                   .order_by(Observable.id)))
 
     def sql(self, statement: str, params: dict | None = None) -> tuple[list[str], list[tuple]]:
-        """Run raw SQL; returns (column names, rows)."""
+        """Run raw SQL read-only; returns (column names, rows).
+
+        The statement runs in a read-only transaction: ``PRAGMA query_only``
+        on SQLite, ``SET TRANSACTION READ ONLY`` on PostgreSQL, so a write
+        (DROP, DELETE, UPDATE, INSERT, CREATE) raises :class:`ReadOnlyQuery`
+        and changes nothing.  (Statements the store itself writes go through
+        the ORM sessions, never through here.)"""
+        backend = self.engine.dialect.name
         with self.engine.connect() as conn:
-            res = conn.execute(text(statement), params or {})
-            if not res.returns_rows:
-                return [], []
-            return list(res.keys()), [tuple(r) for r in res]
+            if backend == "sqlite":
+                conn.exec_driver_sql("PRAGMA query_only = ON")
+                # query_only does not stop ATTACH from creating a file: an authorizer
+                # lets through reading statements only
+                conn.connection.driver_connection.set_authorizer(_read_only_authorizer)
+            elif backend == "postgresql":
+                conn.exec_driver_sql("SET TRANSACTION READ ONLY")
+            try:
+                res = conn.execute(text(statement), params or {})
+                if not res.returns_rows:
+                    return [], []
+                return list(res.keys()), [tuple(r) for r in res]
+            except SQLAlchemyError as exc:
+                message = str(exc.orig if getattr(exc, "orig", None) is not None else exc).lower()
+                if any(w in message for w in ("readonly", "read-only", "read only", "not authorized")):
+                    raise ReadOnlyQuery(f"raw SQL is read-only; refused: {statement.strip()[:80]!r}") from None
+                raise
+            finally:
+                conn.rollback()
+                if backend == "sqlite":
+                    conn.connection.driver_connection.set_authorizer(None)
+                    conn.exec_driver_sql("PRAGMA query_only = OFF")
 
     def dataframe(self, statement: str, params: dict | None = None):
         import pandas as pd

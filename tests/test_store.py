@@ -8,7 +8,7 @@ from framework.cli import compare_rows
 from framework.execution import ProcessExecutor, SerialExecutor
 from framework.experiments import load, run_experiment
 from framework.packing import Packing, observe
-from framework.store import Store, WorkUnit, decode_array, encode_array, packing_row, row_packing
+from framework.store import Experiment, Store, WorkUnit, decode_array, encode_array, packing_row, row_packing
 
 from conftest import SMALL
 
@@ -122,3 +122,33 @@ def test_queries_as_dataframes(write_yaml, db_url):
     df = store.dataframe("SELECT n, saddle_order, z FROM packings")
     assert list(df.columns) == ["n", "saddle_order", "z"] and len(df) == 24
     assert (df["saddle_order"] == 0).all()
+
+
+def test_raw_sql_is_read_only(tmp_path, capsys):
+    """`families query --sql` must not change the database: a DROP, DELETE or
+    UPDATE is refused with exit 2 and one message, and the table and its rows
+    are still there afterwards; a SELECT still works on the same connection
+    pool (query_only is switched off again for the store's own writes)."""
+    from framework.cli import main
+    from framework.store import ReadOnlyQuery, Store
+
+    url = f"sqlite:///{tmp_path / 'ro.db'}"
+    store = Store(url)
+    with store.transaction() as s:
+        s.add(Experiment(name="e", kind="k", config={}, config_hash="h", code_version="0", status="done"))
+    for statement in ("DROP TABLE experiments", "DELETE FROM experiments",
+                      "UPDATE experiments SET name = 'x'", "CREATE TABLE t (a int)",
+                      f"ATTACH DATABASE '{tmp_path / 'other.db'}' AS other"):
+        with pytest.raises(ReadOnlyQuery):
+            store.sql(statement)
+        assert main(["--db", url, "query", "--sql", statement]) == 2
+        assert "read-only" in capsys.readouterr().err
+    assert not (tmp_path / "other.db").exists()
+    cols, rows = store.sql("SELECT name FROM experiments")
+    assert rows == [("e",)]
+    _, rows = store.sql("WITH RECURSIVE c(x) AS (SELECT 1 UNION ALL SELECT x + 1 FROM c WHERE x < 3) "
+                        "SELECT count(*), max(length(name)) FROM c, experiments")
+    assert rows == [(3, 1)]
+    with store.transaction() as s:   # the store itself can still write
+        s.add(Experiment(name="f", kind="k", config={}, config_hash="h2", code_version="0", status="done"))
+    assert len(Store(url).experiments()) == 2
