@@ -62,3 +62,24 @@ def test_query_errors_exit_2(db_url, capsys):
     assert run(db_url, "query", "--sql", "SELECT * FROM nowhere") == 2
     assert run(db_url, "plot", "q2_phi", "missing") == 2
     assert run(db_url, "compare", "a", "b") == 2
+
+
+def test_output_into_a_closed_pipe_ends_quietly(tmp_path):
+    """`families query ... | head -1` must end without a BrokenPipeError
+    traceback: the command's stdout is a pipe whose reader closes after one
+    line, and the command prints far more than a pipe buffer (64 KiB)."""
+    import subprocess
+    import sys
+
+    from framework.store import Store
+
+    url = f"sqlite:///{tmp_path / 'pipe.db'}"
+    Store(url)
+    sql = ("WITH RECURSIVE c(x) AS (SELECT 1 UNION ALL SELECT x + 1 FROM c WHERE x < 50000) "
+           "SELECT x, 'padding padding padding' FROM c")
+    cmd = f"{sys.executable} -m framework.cli --db {url} query --sql \"{sql}\" | head -1"
+    res = subprocess.run(["bash", "-c", cmd], capture_output=True, text=True, timeout=120,
+                         cwd=str(__import__("pathlib").Path(__file__).resolve().parents[1]))
+    assert res.returncode == 0
+    assert "Traceback" not in res.stderr and "BrokenPipe" not in res.stderr, res.stderr
+    assert res.stdout.strip() != ""
