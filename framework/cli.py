@@ -120,6 +120,10 @@ def _parser() -> argparse.ArgumentParser:
     g.add_argument("--family", type=int, help="first packing of this family label")
     ex.add_argument("--format", choices=["json", "xyz"], default="json")
     ex.add_argument("-o", "--output", help="output file (default: stdout)")
+    # --db after the subcommand too (families run FILE --db URL); SUPPRESS keeps a
+    # --db given before the subcommand when none is given after it
+    for sp in sub.choices.values():
+        sp.add_argument("--db", default=argparse.SUPPRESS, help="SQLAlchemy URL (also accepted before the subcommand)")
     return p
 
 

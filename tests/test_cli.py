@@ -83,3 +83,15 @@ def test_output_into_a_closed_pipe_ends_quietly(tmp_path):
     assert res.returncode == 0
     assert "Traceback" not in res.stderr and "BrokenPipe" not in res.stderr, res.stderr
     assert res.stdout.strip() != ""
+
+
+def test_db_is_accepted_before_or_after_the_subcommand(tmp_path):
+    """Users type both `families --db URL query ...` and `families query ... --db URL`;
+    both must reach the same database (and a --db after the subcommand wins)."""
+    from framework.cli import _parser
+
+    before = _parser().parse_args(["--db", "sqlite:///a.db", "query", "--sql", "select 1"])
+    after = _parser().parse_args(["query", "--sql", "select 1", "--db", "sqlite:///b.db"])
+    both = _parser().parse_args(["--db", "sqlite:///a.db", "run", "x.yaml", "--db", "sqlite:///b.db"])
+    neither = _parser().parse_args(["plugins"])
+    assert (before.db, after.db, both.db, neither.db) == ("sqlite:///a.db", "sqlite:///b.db", "sqlite:///b.db", None)
