@@ -367,6 +367,30 @@ def test_m2_linear_zero_gives_volume_c_mu_squared(parents, lp_estimator):
     assert np.allclose(V / mu ** 2, c, rtol=0.02), (V / mu ** 2, c)
 
 
+def test_fold_indicator_changes_sign_exactly_where_the_line_folds_in_lambda(parents):
+    """A line followed in arc length folds back in lambda where dlambda/ds
+    changes sign; there the constraint Jacobian at fixed lambda is singular,
+    so its Hadamard ratio det J / prod |rows| (the fold margin of sheets)
+    must change sign between the two nodes around each fold, and nowhere
+    else along the line (its sign flips only through zero)."""
+    sn = SpringNetwork({"ds": 1e-2, "tension": "frictional"})
+    folds = 0
+    for parent in parents:
+        base = sn.system(parent)
+        for b in range(base.k):
+            br = sn.trace(base.with_broken((b,)))
+            dlam = np.array([nd.info["tangent"][-1] for nd in br.nodes])
+            fold = np.array([br.system.fold_indicator(nd.u) for nd in br.nodes])
+            assert np.all(np.abs(fold) <= 1.0 + 1e-12)
+            turn = np.sign(dlam[1:]) != np.sign(dlam[:-1])
+            flip = np.sign(fold[1:]) != np.sign(fold[:-1])
+            assert np.array_equal(turn, flip)
+            folds += int(turn.sum())
+        if folds:
+            break   # every line of one parent checked, folds among them
+    assert folds > 0, "no fixture line folds in lambda: the test checked nothing"
+
+
 def test_lp_frictionless_certificate_with_round_off_negative_is_cleaned(parents, lp_estimator, monkeypatch):
     """HiGHS may return a frictionless optimum with f_n = -5e-11 on an
     unloaded contact; uncleaned, the checked ratio |f_t|/f_n is infinite and

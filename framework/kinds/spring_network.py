@@ -197,21 +197,28 @@ class SpringNetworkKind(ExperimentKind):
         # volumes never count (framework.volumes.mu_angle)
         mus = np.array([math.inf if r is None else r.mu_min for r in results])
         isolated = classify_zeros(br, mus)
-        volumes = {}
+        # the experiment's mu grid and mu = inf (the branch's whole measure) in one pass
+        mu_all = np.append(mu, math.inf)
+        volumes, whole = {}, {}
         if sysm.m == 1:
             keep = np.array([i not in isolated for i in range(len(br.nodes))], dtype=bool)
             s = np.array([nd.coords[0] for nd in br.nodes])
             e = np.array([nd.margin for nd in br.nodes])
             for meas in measures:
                 J = np.array([nd.jac_config if meas == "configuration" else nd.jac_param for nd in br.nodes])
-                volumes[meas] = line_volume(s[keep], J[keep], e[keep], mus[keep], mu)
+                V = line_volume(s[keep], J[keep], e[keep], mus[keep], mu_all)
+                volumes[meas], whole[meas] = V[:-1], V[-1]
             ds = np.diff(s)
             cell = 0.5 * (np.concatenate([[0.0], ds]) + np.concatenate([ds, [0.0]]))
         else:
+            # one mesh per element (configuration J, or 1 in parameter space, which also
+            # gives the fan nodes' area shares)
+            meshes = {flag: _sheet_triangles(br, mus, flag)
+                      for flag in {meas == "configuration" for meas in measures} | {False}}
             for meas in measures:
-                tris, _ = _sheet_triangles(br, mus, meas == "configuration")
-                volumes[meas] = sheet_volume(tris, mu, meas == "configuration")
-            _, fan_area = _sheet_triangles(br, mus, False)
+                V = sheet_volume(meshes[meas == "configuration"][0], mu_all, meas == "configuration")
+                volumes[meas], whole[meas] = V[:-1], V[-1]
+            fan_area = meshes[False][1]
             h = br.info["dlambda"]
             inside = {nd.grid for nd in br.nodes if nd.inside and nd.grid is not None}
             cell = []
@@ -241,20 +248,10 @@ class SpringNetworkKind(ExperimentKind):
             points.append({"packing": packing, "network": net, "obs": obs, "index": k,
                            "lambdas": nd.lam.tolist(), "coords": list(nd.coords), "mu": res,
                            "weight": float(nd.jac_config * cell[k])})
-        total = None
-        if "configuration" in measures:
-            total = float(self._total(br, mus))
+        total = float(whole["configuration"]) if "configuration" in whole else None
         failures = sum(1 for r in results if r is not None and r.status == "failed")
         return {"system": sysm, "trace": br, "volumes": {k: v.tolist() for k, v in volumes.items()},
                 "points": points, "measure": total, "failures": failures}
-
-    @staticmethod
-    def _total(br, mus):
-        """Configuration-space measure of the whole branch (V at mu = inf)."""
-        if br.system.m == 1:
-            return line_volume([nd.coords[0] for nd in br.nodes], [nd.jac_config for nd in br.nodes],
-                               [nd.margin for nd in br.nodes], mus, [math.inf])[0]
-        return sheet_volume(_sheet_triangles(br, mus, True)[0], [math.inf])[0]
 
     # -- store -------------------------------------------------------------
     def persist(self, session, experiment, unit_row, result):

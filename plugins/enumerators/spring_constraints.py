@@ -279,51 +279,27 @@ class ConstraintSystem:
             f, P = -f, -P
         return f, P
 
-    def kept_self_stress(self, u: np.ndarray) -> tuple[np.ndarray, float]:
-        """(f, sigma): the frictionless self-stress of the kept contacts at
-        fixed cell (normal forces balancing every backbone disk), unit vector
-        oriented to sum f >= 0, and its singular value relative to the largest
-        (0 where it exists exactly; generically the kept bars have none)."""
+    def kept_self_stress(self, u: np.ndarray) -> np.ndarray:
+        """The frictionless self-stress of the kept contacts at fixed cell
+        (normal forces balancing every backbone disk): the right singular
+        vector of the smallest singular value, unit length, oriented to
+        sum f >= 0.  Generically the kept bars have none (that value is then
+        not small); at a zero of dL/ds or a critical point of L they do."""
         net = self._network(u, self.kept, np.ones(self.n_prime, dtype=bool), 1)
         prob = balance_problem(net, frictional=False, require_connected=False)
-        a = prob.dense
-        _, sv, vt = scipy.linalg.svd(a, full_matrices=True)
-        f = vt[-1]
-        if f.sum() < 0:
-            f = -f
-        sigma = float(sv[-1] / sv[0]) if vt.shape[0] == sv.size else 0.0
-        return f, sigma
+        f = scipy.linalg.svd(prob.dense, full_matrices=True)[2][-1]
+        return -f if f.sum() < 0 else f
 
     def kept_self_stress_sign(self, u: np.ndarray, tol: float = 1e-8) -> tuple[str, float]:
-        """("one_signed" | "mixed", min f / max f) of :meth:`kept_self_stress`.
+        """("one_signed" | "mixed", min f / max |f|) of :meth:`kept_self_stress`.
 
         One-signed (every kept force compressive, to ``tol`` of the largest:
         forces below that count as unloaded) means frictionless balance with
         f_n >= 0, mu_min = 0 exactly; mixed means some kept contact would
         pull, mu_min > 0."""
-        f, _ = self.kept_self_stress(u)
+        f = self.kept_self_stress(u)
         ratio = float(f.min() / np.abs(f).max())
         return ("one_signed" if ratio >= -tol else "mixed"), ratio
-
-    def frictional_distance(self, u: np.ndarray, f0: np.ndarray) -> float:
-        """Distance of the frictionless forces (f_n = ``f0``, f_t = 0), unit
-        length, from the null space of the kept network's frictional balance
-        matrix at state u (force and torque rows; singular values below 1e-9
-        of the largest count as null).
-
-        At a critical point of L the kept self-stress f0 balances the network,
-        so the distance is 0 there.  If the frictional null space nearby still
-        holds forces within O(r) of f0, mu_min grows linearly with the distance
-        r (a *linear* zero); if it leaves f0 at an angle of order one, mu_min is
-        0 at the point alone (an *isolated* zero, of measure zero)."""
-        net = self._network(u, self.kept, np.ones(self.n_prime, dtype=bool), 1)
-        prob = balance_problem(net, frictional=True, require_connected=False)
-        _, sv, vt = scipy.linalg.svd(prob.dense, full_matrices=True)
-        rank = int(np.sum(sv > 1e-9 * sv[0]))
-        null = vt[rank:]
-        x = np.concatenate([f0, np.zeros(prob.k)])
-        x /= np.linalg.norm(x)
-        return float(np.linalg.norm(x - null.T @ (null @ x)))
 
     def spring_margin(self, u: np.ndarray) -> tuple[float, float, float]:
         """(margin, min kept force, pressure); see the module docstring."""
