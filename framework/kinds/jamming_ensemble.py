@@ -50,7 +50,10 @@ class JammingEnsembleConfig(ExperimentConfig):
     minimizer: PluginRef = PluginRef(name="fire")
     enumerator: PluginRef = PluginRef(name="jamming")
     grouping: Grouping = Grouping()
-    store_contact_forces: bool = Field(False, description="store per-contact f_n, f_t, sliding")
+    store_contact_forces: bool = Field(True, description=(
+        "store per-contact pairs, shifts, distances, f_n, f_t, sliding with every packing; false saves "
+        "~1.5 kB per N = 30 Cundall-Strack packing (~31 bytes per contact, compressed; the other "
+        "arrays take ~2.6 kB), keeping only the sliding fraction"))
 
     @field_validator("n", "mu", mode="before")
     @classmethod
