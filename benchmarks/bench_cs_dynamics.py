@@ -1,6 +1,6 @@
 """Cundall–Strack dynamics: particle-steps per second, ours beside LAMMPS GRANULAR.
 
-System (BENCHMARKING.md): N bidisperse disks (d = 1 and 1.4, mass 1) at
+System (docs/benchmarks.md): N bidisperse disks (d = 1 and 1.4, mass 1) at
 phi = 0.85 in a square periodic cell, k_n = 1 / s^2 per pair, k_t = (2/7) k_n,
 mu = 0.1, no damping, dt = 0.05, 20,000 velocity-Verlet steps.  The start
 state is the same on both sides: random positions relaxed frictionlessly by

@@ -167,7 +167,11 @@ class JammingEnsemble(ExperimentKind):
                                     trial=int(packing.meta.get("trial", 0))))
 
     def finalize(self, store, experiment, cfg):
-        rows = store.packings(experiment.id)
+        # labels in order of first appearance over (unit, trial), not over row ids:
+        # runs that share the units commit them in any order
+        order = {u.key: k for k, u in enumerate(self.units(cfg, store))}
+        keys = store.unit_keys(experiment.id)
+        rows = sorted(store.packings(experiment.id), key=lambda r: (order.get(keys[r.unit_id], len(order)), r.trial))
         summary = {"groups": []}
         with store.transaction() as s:
             s.query(Observable).filter(Observable.experiment_id == experiment.id).delete()
