@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import os
 import sys
+import time
+from collections import deque
 from concurrent.futures import ProcessPoolExecutor
 from typing import Callable, Iterable, Iterator
 
@@ -24,11 +26,46 @@ class SerialExecutor:
 def _first_here(fn, kind, cfg_json, units):
     """Run the first unit in this process before fanning out: numba compiles
     (and writes its on-disk cache) once here instead of in every worker at the
-    same moment, which wastes cores and can race on the cache index."""
-    units = list(units)
-    if units:
-        yield fn(kind, cfg_json, units[0])
-    yield units[1:]
+    same moment, which wastes cores and can race on the cache index. Yields the
+    first result, then the iterator of the remaining units."""
+    units = iter(units)
+    for first in units:
+        yield fn(kind, cfg_json, first)
+        break
+    yield units
+
+
+def _windowed(submit, units, window: int):
+    """Results of ``submit(unit).result()`` in the order of ``units``, keeping at
+    most ``window`` units in flight. ``units`` is consumed lazily: the run
+    claims a unit only when a worker is about to take it, so concurrent runs
+    on one database share the work."""
+    pending = deque()
+    units = iter(units)
+    try:
+        for u in units:
+            pending.append(submit(u))
+            if len(pending) >= window:
+                yield pending.popleft().result()
+        while pending:
+            yield pending.popleft().result()
+    finally:
+        for f in pending:
+            f.cancel()
+
+
+def _watch_parent(parent: int, every: float = 1.0) -> None:
+    """Pool-worker initializer: exit when the parent process dies (a killed
+    ``families run`` must not leave orphans computing)."""
+    import threading
+
+    def watch():
+        while True:
+            time.sleep(every)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="families-parent-watch", daemon=True).start()
 
 
 class ProcessExecutor:
@@ -42,18 +79,11 @@ class ProcessExecutor:
     def map(self, fn, kind, cfg_json, units):
         *first, rest = _first_here(fn, kind, cfg_json, units)
         yield from first
-        if not rest:
-            return
         # numba threads would oversubscribe the cores the pool already uses
         os.environ.setdefault("NUMBA_NUM_THREADS", "1")
-        with ProcessPoolExecutor(max_workers=self.workers) as pool:
-            futures = [pool.submit(fn, kind, cfg_json, u) for u in rest]
-            try:
-                for f in futures:
-                    yield f.result()
-            finally:
-                for f in futures:
-                    f.cancel()
+        with ProcessPoolExecutor(max_workers=self.workers, initializer=_watch_parent,
+                                 initargs=(os.getpid(),)) as pool:
+            yield from _windowed(lambda u: pool.submit(fn, kind, cfg_json, u), rest, 2 * self.workers)
 
 
 class DaskExecutor:
@@ -72,8 +102,6 @@ class DaskExecutor:
             raise RuntimeError("the dask executor needs dask[distributed]: pip install 'frictional-families[dask]'") from None
         *first, units = _first_here(fn, kind, cfg_json, units)
         yield from first
-        if not units:
-            return
         if self.scheduler:
             client = Client(self.scheduler)
             cluster = None
@@ -82,9 +110,8 @@ class DaskExecutor:
                                    processes=True, dashboard_address=None)
             client = Client(cluster)
         try:
-            futures = [client.submit(fn, kind, cfg_json, u, pure=False) for u in units]
-            for f in futures:
-                yield f.result()
+            window = 2 * max(1, sum(client.nthreads().values()))
+            yield from _windowed(lambda u: client.submit(fn, kind, cfg_json, u, pure=False), units, window)
         finally:
             client.close()
             if cluster is not None:
@@ -102,8 +129,10 @@ def make_executor(name: str = "serial", workers: int | None = None, scheduler: s
 
 
 class _NoBar:
+    n = 0
+
     def update(self, n=1):
-        pass
+        self.n += n
 
     def close(self):
         pass

@@ -15,13 +15,14 @@ from __future__ import annotations
 
 import time
 from abc import ABC, abstractmethod
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Any, Callable, ClassVar
 
-from framework import __version__
+from framework.version import code_version
 from framework.config import ConfigError, ExperimentConfig, canonical_json, parse_config
 from framework.plugins import Registry, default_registry
-from framework.store import Experiment, Store, WorkUnit, host, utcnow
+from framework.store import Experiment, Heartbeat, Store, WorkUnit
 
 
 @dataclass(frozen=True)
@@ -91,10 +92,19 @@ def execute_unit(kind_name: str, cfg_json: str, unit: Unit):
     return result, time.perf_counter() - t0
 
 
+POLL_SECONDS = 1.0
+
+
 def run_experiment(cfg: ExperimentConfig, store: Store, executor=None, progress: bool = True,
                    replace: bool = False, registry: Registry | None = None, figures: bool = True) -> Experiment:
     """Run (or resume) ``cfg`` (and the stages of a pipeline first), draw its
-    figures when ``figures``, and return its experiment row."""
+    figures when ``figures``, and return its experiment row.
+
+    Several processes may run the same experiment on one database: each unit
+    is claimed before it is computed (:meth:`Store.claim_unit`), so the
+    processes share the units; one of them finalizes (summaries, figures) and
+    the others wait for it. A process killed mid-run leaves claims that the
+    next run takes over (same host: at once; other hosts: after the lease)."""
     from framework.execution import SerialExecutor, progress_bar
 
     reg = registry or default_registry()
@@ -110,38 +120,83 @@ def run_experiment(cfg: ExperimentConfig, store: Store, executor=None, progress:
                 f"experiment {cfg.name!r} is already stored with a different configuration "
                 f"(hash {exp.config_hash}, now {chash}); rename it, or pass --replace to discard the old run")
         store.delete_experiment(exp.id)
-        exp = None
-    if exp is None:
-        with store.transaction() as s:
-            exp = Experiment(name=cfg.name, kind=cfg.kind, config=cfg.model_dump(mode="json"),
-                             config_hash=chash, code_version=__version__, status="running")
-            s.add(exp)
+    exp = store.open_experiment(cfg.name, cfg.kind, cfg.model_dump(mode="json"), chash, code_version())
     units = kind.units(cfg, store)
-    done = store.done_units(exp.id)
-    todo = [u for u in units if u.key not in done]
     executor = executor or SerialExecutor()
     cfg_json = canonical_json(cfg)
-    bar = progress_bar(total=len(units), initial=len(units) - len(todo), desc=cfg.name, enabled=progress)
+    bar = progress_bar(total=len(units), initial=len(store.done_units(exp.id)), desc=cfg.name, enabled=progress)
+    claimed: dict[str, int] = {}
     try:
-        for unit, (result, seconds) in zip(todo, executor.map(execute_unit, cfg.kind, cfg_json, todo)):
-            with store.transaction() as s:
-                row = WorkUnit(experiment_id=exp.id, key=unit.key, seed=unit.seed, status="done",
-                               seconds=seconds, host=host())
-                s.add(row)
-                s.flush()
-                kind.persist(s, exp, row, result)
-            bar.update(1)
+        with Heartbeat(store, exp.id):
+            while True:
+                done = store.done_units(exp.id)
+                _advance(bar, len(done))
+                todo = [u for u in units if u.key not in done]
+                if not todo:
+                    break
+                dispatched: deque = deque()
+
+                def claims():
+                    for u in todo:
+                        uid = store.claim_unit(exp.id, u.key, u.seed)
+                        if uid is not None:
+                            claimed[u.key] = uid
+                            dispatched.append(u)
+                            yield u
+
+                for result, seconds in executor.map(execute_unit, cfg.kind, cfg_json, claims()):
+                    unit = dispatched.popleft()
+                    store.complete_unit(claimed.pop(unit.key), seconds,
+                                        lambda s, row: kind.persist(s, exp, row, result))
+                    _advance(bar, len(store.done_units(exp.id)))
+                # what is left is claimed by other processes: wait for them, and take
+                # over the claims of any that die
+                live, stale = store.foreign_claims(exp.id)
+                if stale:
+                    continue
+                if live:
+                    time.sleep(POLL_SECONDS)
+        exp = _finalize(kind, store, exp, cfg, figures)
+    except BaseException:
+        store.release_claims(exp.id)
+        raise
     finally:
         bar.close()
-    summary = kind.finalize(store, exp, cfg)
-    if figures and cfg.figures:
-        from pathlib import Path
+    return exp
 
-        summary = dict(summary, figures={f: str(kind.plots[f](store, exp, cfg, Path(cfg.figure_dir) /
-                                                            f"{exp.name}_{f}.png")) for f in cfg.figures})
+
+def _advance(bar, n_done: int) -> None:
+    if n_done > bar.n:
+        bar.update(n_done - bar.n)
+
+
+def _finalize(kind, store, exp, cfg, figures):
+    """Summaries and figures by one process; another one waiting for them returns
+    the finished row (or takes over when the finalizing process dies)."""
+    from framework.store import utcnow
+
+    while not store.claim_finalize(exp.id):
+        time.sleep(POLL_SECONDS)
+        status, _, _ = store.experiment_state(exp.id)
+        if status == "done":
+            return store.find_experiment(cfg.name, exp.config_hash)
+    try:
+        with Heartbeat(store, exp.id):
+            summary = kind.finalize(store, exp, cfg)
+            if figures and cfg.figures:
+                from pathlib import Path
+
+                summary = dict(summary, figures={f: str(kind.plots[f](store, exp, cfg, Path(cfg.figure_dir) /
+                                                                    f"{exp.name}_{f}.png")) for f in cfg.figures})
+    except BaseException:
+        with store.transaction() as s:
+            row = s.get(Experiment, exp.id)
+            row.status, row.owner, row.heartbeat = "running", None, None
+        raise
     with store.transaction() as s:
         row = s.get(Experiment, exp.id)
-        row.status, row.finished, row.summary = "done", utcnow(), summary
+        row.status, row.finished, row.summary, row.owner, row.heartbeat = "done", utcnow(), summary, None, None
+        row.code_version = code_version()
         exp = row
     return exp
 

@@ -22,19 +22,24 @@ from __future__ import annotations
 
 import io
 import json
+import math
 import os
 import socket
+import threading
+import time
 import zlib
 from contextlib import contextmanager
 from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
-from sqlalchemy import (JSON, Float, ForeignKey, Integer, LargeBinary, String, UniqueConstraint,
-                        create_engine, event, select, text)
+from sqlalchemy import (JSON, BigInteger, Float, ForeignKey, Integer, LargeBinary, String, Text,
+                        TypeDecorator, UniqueConstraint, create_engine, event, inspect, select, text, update)
 from sqlalchemy.engine import Engine, make_url
-from sqlalchemy.exc import ArgumentError, OperationalError, SQLAlchemyError
+from sqlalchemy.exc import ArgumentError, IntegrityError, OperationalError, SQLAlchemyError
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, sessionmaker
+
+from framework.jsonfloat import json_dumps, json_loads, json_restore
 
 DEFAULT_DB = "sqlite:///families.db"
 
@@ -45,10 +50,11 @@ class ReadOnlyQuery(PermissionError):
 
 def _read_only_authorizer(action, *_):
     """sqlite3 authorizer for raw queries: reading actions only (SELECT, column
-    reads, functions, recursive CTEs); anything else, ATTACH included, is denied."""
+    reads, functions, recursive CTEs) and ending the read transaction; anything
+    else, ATTACH included, is denied (``query_only`` refuses writes besides)."""
     import sqlite3
 
-    allowed = (sqlite3.SQLITE_SELECT, sqlite3.SQLITE_READ, sqlite3.SQLITE_FUNCTION,
+    allowed = (sqlite3.SQLITE_SELECT, sqlite3.SQLITE_READ, sqlite3.SQLITE_FUNCTION, sqlite3.SQLITE_TRANSACTION,
                getattr(sqlite3, "SQLITE_RECURSIVE", -1))
     return sqlite3.SQLITE_OK if action in allowed else sqlite3.SQLITE_DENY
 
@@ -77,6 +83,24 @@ def decode_array(b: bytes | None) -> np.ndarray | None:
     return np.load(io.BytesIO(zlib.decompress(b)), allow_pickle=False)
 
 
+class Real(TypeDecorator):
+    """A float that may be inf or NaN: inf is stored as itself on every backend;
+    NaN is NaN on PostgreSQL and NULL on SQLite (which cannot hold it), read back
+    as NaN on both."""
+
+    impl = Float
+    cache_ok = True
+
+    def process_bind_param(self, value, dialect):
+        if value is None:
+            return None
+        value = float(value)
+        return None if (math.isnan(value) and dialect.name == "sqlite") else value
+
+    def process_result_value(self, value, dialect):
+        return math.nan if value is None else float(value)
+
+
 class Base(DeclarativeBase):
     type_annotation_map = {dict: JSON}
 
@@ -86,14 +110,17 @@ class Experiment(Base):
     __table_args__ = (UniqueConstraint("name", "config_hash"),)
     id: Mapped[int] = mapped_column(primary_key=True)
     name: Mapped[str] = mapped_column(String(200), index=True)
-    kind: Mapped[str] = mapped_column(String(100))
+    kind: Mapped[str] = mapped_column(Text)
     config: Mapped[dict]
     config_hash: Mapped[str] = mapped_column(String(32))
-    code_version: Mapped[str] = mapped_column(String(50))
-    status: Mapped[str] = mapped_column(String(20), default="running")
+    code_version: Mapped[str] = mapped_column(String(120))
+    status: Mapped[str] = mapped_column(String(20), default="running")   # running | finalizing | done
     created: Mapped[str] = mapped_column(String(40), default=utcnow)
     finished: Mapped[str | None] = mapped_column(String(40), nullable=True)
     summary: Mapped[dict | None] = mapped_column(JSON, nullable=True)
+    # the process finalizing the run ("host:pid") and its last sign of life (epoch s)
+    owner: Mapped[str | None] = mapped_column(String(300), nullable=True)
+    heartbeat: Mapped[float | None] = mapped_column(Float, nullable=True)
 
 
 class WorkUnit(Base):
@@ -101,12 +128,15 @@ class WorkUnit(Base):
     __table_args__ = (UniqueConstraint("experiment_id", "key"),)
     id: Mapped[int] = mapped_column(primary_key=True)
     experiment_id: Mapped[int] = mapped_column(ForeignKey("experiments.id", ondelete="CASCADE"), index=True)
-    key: Mapped[str] = mapped_column(String(200))
-    seed: Mapped[int] = mapped_column(Integer)
-    status: Mapped[str] = mapped_column(String(20))
-    seconds: Mapped[float] = mapped_column(Float)
-    host: Mapped[str] = mapped_column(String(100))
-    finished: Mapped[str] = mapped_column(String(40), default=utcnow)
+    key: Mapped[str] = mapped_column(Text)
+    seed: Mapped[int] = mapped_column(BigInteger)          # unit seeds are 63-bit
+    status: Mapped[str] = mapped_column(String(20))        # claimed | done
+    seconds: Mapped[float | None] = mapped_column(Float, nullable=True)
+    host: Mapped[str] = mapped_column(String(300))
+    finished: Mapped[str | None] = mapped_column(String(40), nullable=True)
+    # the process that claimed the unit ("host:pid") and its last sign of life (epoch s)
+    owner: Mapped[str | None] = mapped_column(String(300), nullable=True)
+    heartbeat: Mapped[float | None] = mapped_column(Float, nullable=True)
 
 
 class PackingRow(Base):
@@ -115,14 +145,13 @@ class PackingRow(Base):
     experiment_id: Mapped[int] = mapped_column(ForeignKey("experiments.id", ondelete="CASCADE"), index=True)
     unit_id: Mapped[int] = mapped_column(ForeignKey("work_units.id", ondelete="CASCADE"), index=True)
     trial: Mapped[int] = mapped_column(Integer)
-    status: Mapped[str] = mapped_column(String(40))
+    status: Mapped[str] = mapped_column(Text)
     n: Mapped[int] = mapped_column(Integer, index=True)
     n_prime: Mapped[int] = mapped_column(Integer)
     mu: Mapped[float] = mapped_column(Float, index=True)
     phi: Mapped[float] = mapped_column(Float)
-    # SQLite stores NaN as NULL: nullable, read back as NaN
-    energy: Mapped[float | None] = mapped_column(Float, nullable=True)
-    pressure: Mapped[float | None] = mapped_column(Float, nullable=True)
+    energy: Mapped[float] = mapped_column(Real, nullable=True)
+    pressure: Mapped[float] = mapped_column(Real, nullable=True)
     n_contacts: Mapped[int] = mapped_column(Integer)
     saddle_order: Mapped[int] = mapped_column(Integer, index=True)
     z: Mapped[float] = mapped_column(Float)
@@ -143,10 +172,10 @@ class Observable(Base):
     __tablename__ = "observables"
     id: Mapped[int] = mapped_column(primary_key=True)
     experiment_id: Mapped[int] = mapped_column(ForeignKey("experiments.id", ondelete="CASCADE"), index=True)
-    observable: Mapped[str] = mapped_column(String(100))
-    parameters: Mapped[str] = mapped_column(String(200))   # canonical JSON, e.g. {"mu": 0.01, "n": 30}
-    value: Mapped[float] = mapped_column(Float)
-    error: Mapped[float] = mapped_column(Float)
+    observable: Mapped[str] = mapped_column(Text)
+    parameters: Mapped[str] = mapped_column(Text)   # canonical JSON, e.g. {"mu": 0.01, "n": 30}
+    value: Mapped[float] = mapped_column(Real, nullable=True)
+    error: Mapped[float] = mapped_column(Real, nullable=True)
     count: Mapped[int] = mapped_column(Integer)
 
 
@@ -156,11 +185,11 @@ class MuMinRow(Base):
     experiment_id: Mapped[int] = mapped_column(ForeignKey("experiments.id", ondelete="CASCADE"), index=True)
     unit_id: Mapped[int] = mapped_column(ForeignKey("work_units.id", ondelete="CASCADE"), index=True)
     packing_id: Mapped[int] = mapped_column(ForeignKey("packings.id", ondelete="CASCADE"), index=True)
-    estimator: Mapped[str] = mapped_column(String(100))
+    estimator: Mapped[str] = mapped_column(Text)
     params: Mapped[dict]
-    value: Mapped[float] = mapped_column(Float)
-    status: Mapped[str] = mapped_column(String(40))
-    residual: Mapped[float] = mapped_column(Float)
+    value: Mapped[float] = mapped_column(Real, nullable=True)      # inf: unstable at any mu; NaN: failed
+    status: Mapped[str] = mapped_column(Text)
+    residual: Mapped[float] = mapped_column(Real, nullable=True)
     seconds: Mapped[float] = mapped_column(Float)
     forces: Mapped[bytes | None] = mapped_column(LargeBinary, nullable=True)
 
@@ -169,13 +198,13 @@ class FitRow(Base):
     __tablename__ = "fits"
     id: Mapped[int] = mapped_column(primary_key=True)
     experiment_id: Mapped[int] = mapped_column(ForeignKey("experiments.id", ondelete="CASCADE"), index=True)
-    model: Mapped[str] = mapped_column(String(100))
+    model: Mapped[str] = mapped_column(Text)
     model_params: Mapped[dict]
     n: Mapped[int] = mapped_column(Integer)
     fitted: Mapped[dict]
     errors: Mapped[dict]
-    log_likelihood: Mapped[float] = mapped_column(Float)
-    chi2: Mapped[float] = mapped_column(Float)
+    log_likelihood: Mapped[float] = mapped_column(Real, nullable=True)
+    chi2: Mapped[float] = mapped_column(Real, nullable=True)
     dof: Mapped[int] = mapped_column(Integer)
     info: Mapped[dict | None] = mapped_column(JSON, nullable=True)
 
@@ -190,9 +219,9 @@ class BranchRow(Base):
     parent_packing_id: Mapped[int] = mapped_column(Integer, index=True)   # packings.id of the m = 0 parent
     m: Mapped[int] = mapped_column(Integer, index=True)
     broken: Mapped[list] = mapped_column(JSON)            # [[i, j, shift_x, shift_y], ...] broken contacts
-    solver: Mapped[str] = mapped_column(String(50))
+    solver: Mapped[str] = mapped_column(Text)
     n_points: Mapped[int] = mapped_column(Integer)
-    end_reason: Mapped[str] = mapped_column(String(100))
+    end_reason: Mapped[str] = mapped_column(Text)
     measure: Mapped[float | None] = mapped_column(Float, nullable=True)   # arc length / area in configuration space
     genuine: Mapped[bool] = mapped_column(default=True)   # False when broken contacts make rattlers (lower order)
     info: Mapped[dict | None] = mapped_column(JSON, nullable=True)
@@ -220,8 +249,8 @@ class VolumeRow(Base):
     experiment_id: Mapped[int] = mapped_column(ForeignKey("experiments.id", ondelete="CASCADE"), index=True)
     m: Mapped[int] = mapped_column(Integer)
     mu: Mapped[float] = mapped_column(Float)
-    measure: Mapped[str] = mapped_column(String(30))      # "configuration" | "parameter"
-    volume: Mapped[float] = mapped_column(Float)
+    measure: Mapped[str] = mapped_column(Text)      # "configuration" | "parameter"
+    volume: Mapped[float] = mapped_column(Real, nullable=True)
     n_branches: Mapped[int] = mapped_column(Integer)
 
 
@@ -231,61 +260,185 @@ class BenchmarkRow(Base):
     __tablename__ = "benchmarks"
     id: Mapped[int] = mapped_column(primary_key=True)
     experiment_id: Mapped[int] = mapped_column(ForeignKey("experiments.id", ondelete="CASCADE"), index=True)
-    subject: Mapped[str] = mapped_column(String(100))     # what was measured, e.g. "mu_min/monte_carlo"
+    subject: Mapped[str] = mapped_column(Text)     # what was measured, e.g. "mu_min/monte_carlo"
     setting: Mapped[dict]
     seconds: Mapped[float] = mapped_column(Float)
-    error: Mapped[float | None] = mapped_column(Float, nullable=True)
+    error: Mapped[float] = mapped_column(Real, nullable=True)
     info: Mapped[dict | None] = mapped_column(JSON, nullable=True)
 
 
 class Store:
-    """Connection to a result database (created on first use)."""
+    """Connection to a result database.
 
-    def __init__(self, url: str | None = None):
+    ``create=True`` (``families run``): the database and its tables are made on
+    the first write, never before, so a run refused by a check leaves nothing
+    behind. ``create=False`` (every read command): the database must exist and
+    hold the tables, else :class:`StoreError`; an SQLite file is then opened
+    read-only, so a write-protected file can still be queried.
+
+    Concurrency: on SQLite every writing transaction starts with ``BEGIN
+    IMMEDIATE`` (writers queue on the file lock, waiting up to
+    ``SQLITE_TIMEOUT`` s, instead of failing on a lock upgrade); on PostgreSQL
+    the tables are created under an advisory lock. Work units are claimed
+    atomically (:meth:`claim_unit`)."""
+
+    SQLITE_TIMEOUT = 120.0
+
+    def __init__(self, url: str | None = None, create: bool = True):
         self.url = url or os.environ.get("FAMILIES_DB") or DEFAULT_DB
+        self.create = create
         try:
             parsed = make_url(self.url)
         except ArgumentError:
             raise StoreError(f"database URL {self.url!r} is not a valid SQLAlchemy URL "
-                             "(examples: sqlite:///families.db, postgresql://user@host/db)") from None
-        if parsed.get_backend_name() == "sqlite" and parsed.database not in (None, "", ":memory:"):
-            folder = Path(parsed.database).resolve().parent
-            if not folder.is_dir():
+                             "(examples: sqlite:///families.db, postgresql+psycopg://user@host/db)") from None
+        self.backend = parsed.get_backend_name()
+        self._file = None
+        connect_args = {}
+        if self.backend == "sqlite" and parsed.database not in (None, "", ":memory:"):
+            self._file = Path(parsed.database)
+            folder = self._file.resolve().parent
+            if not create:
+                if not self._file.is_file():
+                    raise StoreError(f"database {self.url!r}: no such file {str(self._file)!r} "
+                                     "(families run creates it; check --db or FAMILIES_DB)")
+                if not os.access(self._file, os.R_OK):
+                    raise StoreError(f"database {self.url!r}: {str(self._file)!r} is not readable")
+            elif not folder.is_dir():
                 raise StoreError(f"database {self.url!r}: folder {str(folder)!r} does not exist")
-            if not os.access(folder, os.W_OK) or (Path(parsed.database).exists()
-                                                 and not os.access(parsed.database, os.W_OK)):
-                raise StoreError(f"database {self.url!r}: {parsed.database!r} is not writable")
+            elif not os.access(folder, os.W_OK) or (self._file.exists() and not os.access(self._file, os.W_OK)):
+                raise StoreError(f"database {self.url!r}: {str(self._file)!r} is not writable")
+            connect_args["timeout"] = self.SQLITE_TIMEOUT
         try:
-            self.engine: Engine = create_engine(self.url, future=True)
-            if parsed.get_backend_name() == "sqlite":
-                event.listen(self.engine, "connect", _sqlite_pragmas)
-            Base.metadata.create_all(self.engine)
+            if self._file is not None and not create:
+                # read-only: a URI connection in mode=ro (immutable when even the folder
+                # is write-protected: SQLite cannot then keep its WAL index beside it)
+                ro = "ro" if os.access(self._file.resolve().parent, os.W_OK) else "ro&immutable=1"
+                uri = f"file:{self._file.resolve()}?mode={ro}"
+                import sqlite3
+
+                self.engine: Engine = create_engine(
+                    "sqlite://", creator=lambda: sqlite3.connect(uri, uri=True, timeout=self.SQLITE_TIMEOUT,
+                                                                 check_same_thread=False),
+                    json_serializer=json_dumps, json_deserializer=json_loads)
+            else:
+                kwargs = {"connect_args": connect_args} if connect_args else {}
+                self.engine = create_engine(self.url, json_serializer=json_dumps,
+                                            json_deserializer=json_loads, **kwargs)
+            if self.backend == "sqlite":
+                _sqlite_transactions(self.engine, write=create)
         except (SQLAlchemyError, ModuleNotFoundError) as exc:
-            raise StoreError(f"cannot open database {self.url!r}: {exc}") from None
+            raise StoreError(f"cannot open database {self.url!r}: {_first_line(exc)}{_driver_hint(exc)}") from None
         self.sessions = sessionmaker(self.engine, expire_on_commit=False)
+        self._schema = False
+        if not create:
+            if not self.has_schema():
+                raise StoreError(f"database {self.url!r} holds no frictional-families tables "
+                                 "(families run creates them; check --db or FAMILIES_DB)")
+        elif self._file is None or self._file.exists():
+            self.ensure_schema()
+
+    def has_schema(self) -> bool:
+        """True when the tables exist (without creating the database file)."""
+        if self._schema:
+            return True
+        if self._file is not None and not self._file.exists():
+            return False
+        try:
+            with self.engine.connect() as conn:
+                self._schema = inspect(conn).has_table("experiments")
+        except (SQLAlchemyError, ModuleNotFoundError) as exc:
+            raise StoreError(f"cannot open database {self.url!r}: {_first_line(exc)}{_driver_hint(exc)}") from None
+        return self._schema
+
+    def ensure_schema(self) -> None:
+        """Create the database and its tables if missing (safe when several
+        processes race to do it)."""
+        if self._schema:
+            return
+        if not self.create:
+            raise StoreError(f"database {self.url!r} was opened read-only")
+        try:
+            with self.engine.begin() as conn:
+                if self.backend == "postgresql":
+                    conn.exec_driver_sql("SELECT pg_advisory_xact_lock(7262031)")
+                Base.metadata.create_all(conn)
+        except (SQLAlchemyError, ModuleNotFoundError) as exc:
+            raise StoreError(f"cannot open database {self.url!r}: {_first_line(exc)}{_driver_hint(exc)}") from None
+        self._schema = True
 
     @contextmanager
     def transaction(self):
         """One unit of work: everything or nothing."""
+        self.ensure_schema()
         with self.sessions() as session, session.begin():
             yield session
 
     # -- experiments -----------------------------------------------------
     def find_experiment(self, name: str, config_hash: str | None = None) -> Experiment | None:
+        if not self.has_schema():
+            return None
         with self.sessions() as s:
             q = select(Experiment).where(Experiment.name == name)
             if config_hash:
                 q = q.where(Experiment.config_hash == config_hash)
             return s.scalars(q.order_by(Experiment.id.desc())).first()
 
+    def experiment(self, name_or_id: str | int) -> Experiment:
+        """An experiment row by name (the latest of that name) or id; LookupError
+        naming the stored experiments when there is none."""
+        if isinstance(name_or_id, int):
+            row = None
+            if self.has_schema():
+                with self.sessions() as s:
+                    row = s.get(Experiment, name_or_id)
+        else:
+            row = self.find_experiment(name_or_id)
+        if row is None:
+            names = sorted({e.name for e in self.experiments()})
+            raise LookupError(f"no stored experiment {name_or_id!r} in {self.url}; stored: "
+                              f"{', '.join(names) if names else '(none)'}")
+        return row
+
+    def _experiment_id(self, experiment) -> int:
+        if isinstance(experiment, Experiment):
+            return experiment.id
+        if isinstance(experiment, str):
+            return self.experiment(experiment).id
+        return int(experiment)
+
     def experiments(self) -> list[Experiment]:
+        if not self.has_schema():
+            return []
         with self.sessions() as s:
             return list(s.scalars(select(Experiment).order_by(Experiment.id)))
 
     def done_units(self, experiment_id: int) -> set[str]:
+        if not self.has_schema():
+            return set()
         with self.sessions() as s:
             return set(s.scalars(select(WorkUnit.key).where(WorkUnit.experiment_id == experiment_id,
                                                             WorkUnit.status == "done")))
+
+    def unit_keys(self, experiment_id: int) -> dict[int, str]:
+        """work_units.id -> key of an experiment's units."""
+        with self.sessions() as s:
+            return dict(s.execute(select(WorkUnit.id, WorkUnit.key).where(WorkUnit.experiment_id == experiment_id)).all())
+
+    def open_experiment(self, name: str, kind: str, config: dict, config_hash: str,
+                        code_version: str) -> Experiment:
+        """The row of (name, config_hash), inserted unless another process did first."""
+        row = self.find_experiment(name, config_hash)
+        if row is not None:
+            return row
+        try:
+            with self.transaction() as s:
+                row = Experiment(name=name, kind=kind, config=config, config_hash=config_hash,
+                                 code_version=code_version, status="running")
+                s.add(row)
+            return row
+        except IntegrityError:        # a concurrent run inserted it between our read and write
+            return self.find_experiment(name, config_hash)
 
     def delete_experiment(self, experiment_id: int) -> None:
         with self.transaction() as s:
@@ -295,8 +448,87 @@ class Store:
                 s.query(table).filter(table.experiment_id == experiment_id).delete()
             s.query(Experiment).filter(Experiment.id == experiment_id).delete()
 
-    def packings(self, experiment_id: int, ids=None, **where) -> list[PackingRow]:
-        """Packing rows of an experiment (only ``ids`` when given), by id."""
+    # -- work-unit claims (several processes on one experiment) -----------
+    def claim_unit(self, experiment_id: int, key: str, seed: int) -> int | None:
+        """Claim a unit for this process: the id of its work_units row, or None
+        when it is done or held by a live process. A claim left by a dead
+        process (see :func:`claim_is_stale`) is taken over."""
+        me = owner_id()
+        try:
+            with self.transaction() as s:
+                row = WorkUnit(experiment_id=experiment_id, key=key, seed=seed, status="claimed",
+                               host=host(), owner=me, heartbeat=time.time())
+                s.add(row)
+                s.flush()
+                return row.id
+        except IntegrityError:
+            pass
+        with self.transaction() as s:
+            row = s.scalars(select(WorkUnit).where(WorkUnit.experiment_id == experiment_id, WorkUnit.key == key)
+                            .with_for_update()).first()
+            if row is None or row.status == "done" or not claim_is_stale(row.owner, row.heartbeat):
+                return None
+            row.owner, row.heartbeat, row.host = me, time.time(), host()
+            return row.id
+
+    def complete_unit(self, unit_id: int, seconds: float, persist) -> bool:
+        """Mark a claimed unit done and add its rows (``persist(session, unit_row)``)
+        in one transaction; False (and nothing written) if the claim was lost."""
+        with self.transaction() as s:
+            row = s.get(WorkUnit, unit_id, with_for_update=True)
+            if row is None or row.status != "claimed" or row.owner != owner_id():
+                return False
+            row.status, row.seconds, row.finished, row.heartbeat = "done", seconds, utcnow(), None
+            s.flush()
+            persist(s, row)
+            return True
+
+    def release_claims(self, experiment_id: int) -> None:
+        """Give up this process's unfinished claims (an interrupted run)."""
+        with self.transaction() as s:
+            s.query(WorkUnit).filter(WorkUnit.experiment_id == experiment_id, WorkUnit.status == "claimed",
+                                     WorkUnit.owner == owner_id()).delete()
+
+    def foreign_claims(self, experiment_id: int) -> tuple[int, int]:
+        """(live, stale) counts of unfinished units claimed by other processes."""
+        if not self.has_schema():
+            return 0, 0
+        me = owner_id()
+        with self.sessions() as s:
+            rows = s.execute(select(WorkUnit.owner, WorkUnit.heartbeat).where(
+                WorkUnit.experiment_id == experiment_id, WorkUnit.status == "claimed")).all()
+        stale = sum(1 for o, h in rows if o != me and claim_is_stale(o, h))
+        live = sum(1 for o, h in rows if o != me) - stale
+        return live, stale
+
+    def claim_finalize(self, experiment_id: int) -> bool:
+        """Take the finalization of an experiment (summaries, figures) for this
+        process; False while another live process holds it."""
+        with self.transaction() as s:
+            row = s.get(Experiment, experiment_id, with_for_update=True)
+            if row.status == "finalizing" and row.owner != owner_id() and not claim_is_stale(row.owner, row.heartbeat):
+                return False
+            row.status, row.owner, row.heartbeat = "finalizing", owner_id(), time.time()
+            return True
+
+    def experiment_state(self, experiment_id: int) -> tuple[str, str | None, float | None]:
+        with self.sessions() as s:
+            row = s.get(Experiment, experiment_id)
+            return row.status, row.owner, row.heartbeat
+
+    def heartbeat(self, experiment_id: int) -> None:
+        """This process is alive: refresh its claims' and its finalization's clocks."""
+        now, me = time.time(), owner_id()
+        with self.transaction() as s:
+            s.execute(update(WorkUnit).where(WorkUnit.experiment_id == experiment_id, WorkUnit.owner == me,
+                                             WorkUnit.status == "claimed").values(heartbeat=now))
+            s.execute(update(Experiment).where(Experiment.id == experiment_id, Experiment.owner == me)
+                      .values(heartbeat=now))
+
+    def packings(self, experiment, ids=None, **where) -> list[PackingRow]:
+        """Packing rows of an experiment (a row, id or name; only ``ids`` when
+        given), by id."""
+        experiment_id = self._experiment_id(experiment)
         with self.sessions() as s:
             q = select(PackingRow).where(PackingRow.experiment_id == experiment_id)
             if ids is not None:
@@ -305,21 +537,29 @@ class Store:
                 q = q.where(getattr(PackingRow, k) == v)
             return list(s.scalars(q.order_by(PackingRow.id)))
 
-    def observables(self, experiment_id: int) -> list[Observable]:
+    def observables(self, experiment) -> list[Observable]:
+        experiment_id = self._experiment_id(experiment)
         with self.sessions() as s:
             return list(s.scalars(select(Observable).where(Observable.experiment_id == experiment_id)
                                   .order_by(Observable.id)))
 
-    def sql(self, statement: str, params: dict | None = None) -> tuple[list[str], list[tuple]]:
+    def sql(self, statement: str, params: dict | None = None, decode: bool = False) -> tuple[list[str], list[tuple]]:
         """Run raw SQL read-only; returns (column names, rows).
 
         The statement runs in a read-only transaction: ``PRAGMA query_only``
-        on SQLite, ``SET TRANSACTION READ ONLY`` on PostgreSQL, so a write
-        (DROP, DELETE, UPDATE, INSERT, CREATE) raises :class:`ReadOnlyQuery`
-        and changes nothing.  (Statements the store itself writes go through
-        the ORM sessions, never through here.)"""
+        plus a reading-only authorizer on SQLite, ``SET TRANSACTION READ ONLY``
+        on PostgreSQL, so a write (DROP, DELETE, UPDATE, INSERT, CREATE,
+        ATTACH) raises :class:`ReadOnlyQuery` and changes nothing.
+
+        Cells read the same on every backend: with ``decode=False`` JSON is
+        text (PostgreSQL's decoded JSON is dumped back with :func:`json_dumps`)
+        and arrays are bytes; with ``decode=True`` JSON text (an object or an
+        array) is decoded, non-finite tokens included, and array blobs come back
+        as numpy arrays (dicts of arrays for history and contact forces)."""
+        if not self.has_schema():
+            raise StoreError(f"database {self.url!r} holds no frictional-families tables yet")
         backend = self.engine.dialect.name
-        with self.engine.connect() as conn:
+        with self.engine.connect().execution_options(families_read_only=True) as conn:
             if backend == "sqlite":
                 conn.exec_driver_sql("PRAGMA query_only = ON")
                 # query_only does not stop ATTACH from creating a file: an authorizer
@@ -331,7 +571,8 @@ class Store:
                 res = conn.execute(text(statement), params or {})
                 if not res.returns_rows:
                     return [], []
-                return list(res.keys()), [tuple(r) for r in res]
+                cell = _decoded_cell if decode else _text_cell
+                return list(res.keys()), [tuple(cell(v) for v in r) for r in res]
             except SQLAlchemyError as exc:
                 message = str(exc.orig if getattr(exc, "orig", None) is not None else exc).lower()
                 if any(w in message for w in ("readonly", "read-only", "read only", "not authorized")):
@@ -346,7 +587,7 @@ class Store:
     def dataframe(self, statement: str, params: dict | None = None):
         import pandas as pd
 
-        cols, rows = self.sql(statement, params)
+        cols, rows = self.sql(statement, params, decode=True)
         return pd.DataFrame(rows, columns=cols)
 
 
@@ -400,11 +641,124 @@ def _decode_dict(b: bytes | None) -> dict | None:
         return {k: z[k] for k in z.files}
 
 
-def _sqlite_pragmas(dbapi_conn, _record):
-    cur = dbapi_conn.cursor()
-    cur.execute("PRAGMA foreign_keys=ON")
-    cur.execute("PRAGMA journal_mode=WAL")
-    cur.close()
+def _sqlite_transactions(engine: Engine, write: bool) -> None:
+    """SQLite: foreign keys and WAL on every connection, and transactions begun
+    by us rather than by the driver, IMMEDIATE for a writing store so that
+    concurrent writers queue on the lock instead of failing on an upgrade
+    (SQLAlchemy's recipe for pysqlite)."""
+
+    @event.listens_for(engine, "connect")
+    def _connect(dbapi_conn, _record):
+        dbapi_conn.isolation_level = None         # no implicit BEGIN from the driver
+        cur = dbapi_conn.cursor()
+        cur.execute("PRAGMA foreign_keys=ON")
+        if write:
+            cur.execute("PRAGMA journal_mode=WAL")
+        cur.close()
+
+    @event.listens_for(engine, "begin")
+    def _begin(conn):
+        immediate = write and not conn.get_execution_options().get("families_read_only")
+        conn.exec_driver_sql("BEGIN IMMEDIATE" if immediate else "BEGIN")
+
+
+def _first_line(exc) -> str:
+    orig = getattr(exc, "orig", None)
+    return (str(orig if orig is not None else exc).strip().splitlines() or [""])[0]
+
+
+def _driver_hint(exc) -> str:
+    if isinstance(exc, ModuleNotFoundError) or "No module named" in str(exc):
+        return " (PostgreSQL needs the driver: pip install 'frictional-families[postgres]' " \
+               "and a URL postgresql+psycopg://user@host/db)"
+    return ""
+
+
+def _text_cell(v):
+    if isinstance(v, (dict, list)):            # PostgreSQL's driver decodes JSON; SQLite's does not
+        return json_dumps(v)
+    if isinstance(v, memoryview):
+        return bytes(v)
+    return v
+
+
+def _decoded_cell(v):
+    if isinstance(v, (dict, list)):
+        return json_restore(v)
+    if isinstance(v, str) and v[:1] in "{[":
+        try:
+            return json_loads(v)
+        except ValueError:
+            return v
+    if isinstance(v, (bytes, memoryview)):
+        b = bytes(v)
+        try:
+            raw = zlib.decompress(b)
+        except zlib.error:
+            return b
+        if raw[:6] == b"\x93NUMPY":
+            return np.load(io.BytesIO(raw), allow_pickle=False)
+        if raw[:2] == b"PK":
+            with np.load(io.BytesIO(raw), allow_pickle=False) as z:
+                return {k: z[k] for k in z.files}
+        return b
+    return v
+
+
+# -- who holds a claim ------------------------------------------------------------
+HEARTBEAT_SECONDS = 10.0
+# a claim from another host is stale after this long without a heartbeat
+LEASE_SECONDS = float(os.environ.get("FAMILIES_CLAIM_LEASE", "120"))
+
+
+def owner_id() -> str:
+    return f"{host()}:{os.getpid()}"
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def claim_is_stale(owner: str | None, heartbeat: float | None) -> bool:
+    """A claim is stale when its process is known dead (same host, pid gone) or
+    has not refreshed it for ``LEASE_SECONDS`` (any host)."""
+    if not owner:
+        return True
+    h, _, pid = owner.rpartition(":")
+    if h == host() and pid.isdigit() and not _pid_alive(int(pid)):
+        return True
+    return heartbeat is None or time.time() - heartbeat > LEASE_SECONDS
+
+
+class Heartbeat:
+    """A daemon thread refreshing this process's claims every
+    ``HEARTBEAT_SECONDS`` while a run works (``with Heartbeat(store, exp_id):``)."""
+
+    def __init__(self, store: "Store", experiment_id: int, every: float = HEARTBEAT_SECONDS):
+        self.store, self.experiment_id, self.every = store, experiment_id, every
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="families-heartbeat", daemon=True)
+
+    def _run(self):
+        while not self._stop.wait(self.every):
+            try:
+                self.store.heartbeat(self.experiment_id)
+            except SQLAlchemyError:      # a busy database: try again at the next beat
+                pass
+
+    def __enter__(self):
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join()
 
 
 def host() -> str:
@@ -415,5 +769,6 @@ def parameters_key(**params) -> str:
     return json.dumps(params, sort_keys=True)
 
 
-__all__ = ["Store", "StoreError", "Experiment", "WorkUnit", "PackingRow", "Observable", "MuMinRow",
+__all__ = ["Store", "StoreError", "ReadOnlyQuery", "Heartbeat", "Real", "json_dumps", "json_loads", "owner_id",
+           "claim_is_stale", "Experiment", "WorkUnit", "PackingRow", "Observable", "MuMinRow",
            "FitRow", "BranchRow", "BranchPointRow", "VolumeRow", "BenchmarkRow", "encode_array", "decode_array", "packing_row", "row_packing", "parameters_key", "OperationalError", "host"]

@@ -74,7 +74,7 @@ def test_output_into_a_closed_pipe_ends_quietly(tmp_path):
     from framework.store import Store
 
     url = f"sqlite:///{tmp_path / 'pipe.db'}"
-    Store(url)
+    Store(url).ensure_schema()
     sql = ("WITH RECURSIVE c(x) AS (SELECT 1 UNION ALL SELECT x + 1 FROM c WHERE x < 50000) "
            "SELECT x, 'padding padding padding' FROM c")
     cmd = f"{sys.executable} -m framework.cli --db {url} query --sql \"{sql}\" | head -1"
