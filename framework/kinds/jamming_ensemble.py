@@ -12,10 +12,11 @@ import math
 from typing import Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator, model_validator
+from pydantic import Field, ValidationInfo, field_validator, model_validator
 
 from framework import plotting
-from framework.config import ExperimentConfig, PluginRef
+from framework.config import (INF_OK, LIST_MAX, N_MAX, PER_UNIT_MAX, RUN_MEMORY, TRIALS_MAX, WORKER_MEMORY,
+                              ConfigModel, ExperimentConfig, FieldProblems, PluginRef, packing_row_bytes)
 from framework.experiments import ExperimentKind, Unit
 from framework.interfaces import EnumerationTask
 from framework.packing import bidisperse_diameters, group_distinct, observe
@@ -23,7 +24,7 @@ from framework.plugins import default_registry
 from framework.store import Observable, PackingRow, decode_array, decode_dict, packing_row, parameters_key
 
 
-class Grouping(BaseModel):
+class Grouping(ConfigModel):
     """When two packings are the same: same N', |d phi_J| <= phi_tol and the
     sorted distance-matrix spectra of the non-rattlers within spectrum_tol.
 
@@ -32,20 +33,29 @@ class Grouping(BaseModel):
     > 1e-4.  1e-6 sits between the two with two decades either side.
     """
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
     phi_tol: float = Field(1e-6, gt=0, lt=0.1)
     spectrum_tol: float = Field(1e-5, gt=0, lt=1.0)
 
 
 class JammingEnsembleConfig(ExperimentConfig):
+    """Limits (framework/config.py): N <= N_MAX = 4096, where one packing's
+    distance-matrix spectrum needs ~56 N^2 bytes (0.94 GB) of a worker's 1 GiB;
+    trials <= 10^7 per (N, mu); and all the packings of the run, held by
+    finalize at ~(2 KB + 256 N bytes) each, within 4 GiB."""
+
     plugin_fields = {"contact_law": "contact_law", "minimizer": "minimizer", "enumerator": "enumerator"}
 
     kind: Literal["jamming_ensemble"]
-    n: list[int] = Field(description="system sizes (even, >= 4)")
-    mu: list[float] = Field([0.0], description="friction coefficients (>= 0; inf means no sliding)")
+    n: list[int] = Field(min_length=1, max_length=LIST_MAX,
+                         description=f"system sizes (even, 4 to {N_MAX}: a packing's distance-matrix spectrum "
+                                     "takes ~56 N^2 bytes, 0.94 GB at the limit)")
+    mu: list[float] = Field([0.0], min_length=1, max_length=LIST_MAX, json_schema_extra=INF_OK,
+                            description="friction coefficients (>= 0; inf means no sliding)")
     diameter_ratio: float = Field(1.4, gt=1.0, le=10.0)
-    trials: int = Field(ge=1, description="trials per (N, mu)")
-    trials_per_unit: int = Field(50, ge=1, description="trials in one work unit (one transaction)")
+    trials: int = Field(ge=1, le=TRIALS_MAX, description=f"trials per (N, mu), 1 to {TRIALS_MAX:.0e}; all the "
+                        "run's packings must also fit finalize's 4 GiB (~2 KB + 256 N bytes each)")
+    trials_per_unit: int = Field(50, ge=1, le=PER_UNIT_MAX, description="trials in one work unit (one "
+                                 "transaction; its packings within a worker's 1 GiB)")
     contact_law: PluginRef = PluginRef(name="frictionless")
     minimizer: PluginRef = PluginRef(name="fire")
     enumerator: PluginRef = PluginRef(name="jamming")
@@ -64,17 +74,18 @@ class JammingEnsembleConfig(ExperimentConfig):
     @classmethod
     def _mu_only_in_the_grid(cls, data):
         law = data.get("contact_law") if isinstance(data, dict) else None
-        if isinstance(law, dict) and "mu" in (law.get("params") or {}):
-            raise ValueError("contact_law.params.mu: set friction with the top-level `mu` list "
-                             "(one value or a grid), not in the contact law's params")
+        if isinstance(law, dict) and isinstance(law.get("params"), dict) and "mu" in law["params"]:
+            raise FieldProblems([("contact_law.params.mu", "set friction with the top-level `mu` list "
+                                  "(one value or a grid), not in the contact law's params")])
         return data
 
     @field_validator("n")
     @classmethod
     def _even(cls, ns):
         for n in ns:
-            if n < 4 or n % 2:
-                raise ValueError(f"N must be an even integer >= 4 for the 50/50 bidisperse mix (got {n})")
+            if n < 4 or n % 2 or n > N_MAX:
+                raise ValueError(f"N must be an even integer from 4 to {N_MAX} for the 50/50 bidisperse mix "
+                                 f"(a packing's spectrum takes ~56 N^2 bytes) (got {n})")
         return ns
 
     @field_validator("mu")
@@ -95,12 +106,29 @@ class JammingEnsembleConfig(ExperimentConfig):
         return ns
 
     @model_validator(mode="after")
+    def _fits_in_memory(self):
+        """All the run's packings, as finalize holds them, within RUN_MEMORY;
+        one unit's, as a worker returns them, within WORKER_MEMORY."""
+        total = sum(self.trials * len(self.mu) * packing_row_bytes(n) for n in self.n)
+        if total > RUN_MEMORY:
+            raise FieldProblems([("trials", f"{self.trials} trials x {len(self.mu)} mu x N in {self.n} makes "
+                                  f"~{total / 2 ** 30:.1f} GiB of packings for finalize to hold (~2 KB + 256 N "
+                                  f"bytes each); at most {RUN_MEMORY // 2 ** 30} GiB: fewer trials, mu or N, "
+                                  "or several experiments")])
+        unit = min(self.trials_per_unit, self.trials) * packing_row_bytes(max(self.n))
+        if unit > WORKER_MEMORY:
+            raise FieldProblems([("trials_per_unit", f"{self.trials_per_unit} packings of N = {max(self.n)} "
+                                  f"make ~{unit / 2 ** 30:.1f} GiB in one unit; at most "
+                                  f"{WORKER_MEMORY // 2 ** 30} GiB: use fewer trials per unit")])
+        return self
+
+    @model_validator(mode="after")
     def _law_and_minimizer_fit(self, info: ValidationInfo):
         registry = (info.context or {}).get("registry") or default_registry()
         law_cls = registry.get("contact_law", self.contact_law.name)
         if "mu" not in law_cls.Params.model_fields and any(m != 0 for m in self.mu):
-            raise ValueError(f"mu: contact law {self.contact_law.name!r} has no friction; "
-                             f"use mu: [0] or a frictional law")
+            raise FieldProblems([("mu", f"contact law {self.contact_law.name!r} has no friction; "
+                                  f"use mu: [0] or a frictional law (got {self.mu})")])
         if "mu" in law_cls.Params.model_fields:
             # the grid sets mu; the law's own default must not sit in the stored config
             params = {k: v for k, v in self.contact_law.params.items() if k != "mu"}
@@ -109,9 +137,9 @@ class JammingEnsembleConfig(ExperimentConfig):
         for mu in self.mu:
             law = _law_for(self, mu, registry).uses()
             if not minimizer.supports(law):
-                raise ValueError(f"minimizer: {self.minimizer.name!r} cannot serve contact law "
-                                 f"{law.name!r} at mu = {mu} (it needs rotations or history); "
-                                 f"available: {', '.join(registry.names('minimizer'))}")
+                raise FieldProblems([("minimizer", f"{self.minimizer.name!r} cannot serve contact law "
+                                      f"{law.name!r} at mu = {mu} (it needs rotations or history); "
+                                      f"available: {', '.join(registry.names('minimizer'))}")])
         return self
 
 

@@ -13,14 +13,17 @@ from typing import Any, Literal
 
 from pydantic import Field, ValidationInfo, field_validator
 
-from framework.config import ConfigError, ExperimentConfig, parse_config, read_yaml
+from framework.config import (LIST_MAX, ConfigError, ExperimentConfig, FieldProblems, join_path, parse_config,
+                              read_yaml, split_problem)
 from framework.experiments import ExperimentKind
+from framework.jsonfloat import json_restore
 
 
 class PipelineConfig(ExperimentConfig):
     kind: Literal["pipeline"]
     stages: list[dict[str, Any] | str] = Field(
-        min_length=1, description="experiment configs (inline, or YAML paths relative to this file), run in order")
+        min_length=1, max_length=LIST_MAX,
+        description="experiment configs (inline, or YAML paths relative to this file), run in order")
 
     @field_validator("stages")
     @classmethod
@@ -30,24 +33,30 @@ class PipelineConfig(ExperimentConfig):
         registry = (info.context or {}).get("registry")
         base = Path((info.context or {}).get("base_dir") or ".")
         kinds = experiment_kinds(registry)
-        names = set()
-        resolved = []
+        names = {}
+        resolved, problems = [], []
         for k, stage in enumerate(stages):
             if isinstance(stage, str):
                 try:
                     stage = read_yaml(base / stage)
                 except ConfigError as exc:
-                    raise ValueError(f"stages.{k}: " + "; ".join(exc.problems) + f" ({base / stage})") from None
+                    problems += [(str(k), f"{p} ({base / stage})") for p in exc.problems]
+                    continue
+            stage = json_restore(stage)     # a stored config's "Infinity" is inf again
             resolved.append(stage)
             if stage.get("kind") == "pipeline":
-                raise ValueError(f"stage {k}: a pipeline cannot hold another pipeline")
+                problems.append((f"{k}.kind", "a pipeline cannot hold another pipeline"))
+                continue
             try:
                 cfg = parse_config(stage, f"stage {k}", kinds, registry)
             except ConfigError as exc:
-                raise ValueError("; ".join(f"stages.{k}: {p}" for p in exc.problems)) from None
+                problems += [(join_path(str(k), path), msg) for path, msg in map(split_problem, exc.problems)]
+                continue
             if cfg.name in names:
-                raise ValueError(f"stages.{k}.name: {cfg.name!r} names two stages")
-            names.add(cfg.name)
+                problems.append((f"{k}.name", f"{cfg.name!r} names two stages ({names[cfg.name]} and {k})"))
+            names.setdefault(cfg.name, k)
+        if problems:
+            raise FieldProblems(problems)
         return resolved
 
 

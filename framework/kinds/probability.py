@@ -40,11 +40,11 @@ from __future__ import annotations
 from typing import Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 from sqlalchemy import select
 
 from framework import plotting
-from framework.config import ConfigError, ExperimentConfig, PluginRef
+from framework.config import INF_OK, LIST_MAX, N_MAX, NAME_MAX, ConfigError, ConfigModel, ExperimentConfig, PluginRef
 from framework.experiments import ExperimentKind, Unit
 from framework.histograms import (backbone_histograms, backbone_summary, measured_backbone, outside_counting,
                                   rattler_fraction_backbone)
@@ -52,14 +52,13 @@ from framework.interfaces import FitResult
 from framework.store import FitRow, Observable, PackingRow, parameters_key
 
 
-class EnsembleRef(BaseModel):
+class EnsembleRef(ConfigModel):
     """A stored ensemble at one N."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
-    experiment: str = Field(min_length=1)
-    n: int = Field(ge=4)
+    experiment: str = Field(min_length=1, max_length=NAME_MAX)
+    n: int = Field(ge=4, le=N_MAX)
     mu_min: float = Field(0.0, ge=0, description="use only mu >= this")
-    mu_max: float = Field(float("inf"), ge=0, description="use only mu <= this")
+    mu_max: float = Field(float("inf"), ge=0, json_schema_extra=INF_OK, description="use only mu <= this (inf: all)")
 
 
 def ensemble_samples(store, ref: EnsembleRef):
@@ -219,8 +218,10 @@ def fitted_model(store, name: str, registry):
 
 class ZPredictionConfig(ExperimentConfig):
     kind: Literal["z_prediction"]
-    fits: list[str] = Field(min_length=1, description="names of stored probability_fit experiments")
-    ensembles: list[EnsembleRef] = Field(min_length=1, description="measured ensembles to compare with")
+    fits: list[str] = Field(min_length=1, max_length=LIST_MAX,
+                            description="names of stored probability_fit experiments")
+    ensembles: list[EnsembleRef] = Field(min_length=1, max_length=LIST_MAX,
+                                         description="measured ensembles to compare with")
     z_measure: Literal["backbone", "from_m"] = "backbone"
     backbone_inputs: list[Literal["rattler_fraction", "measured"]] = Field(
         ["rattler_fraction", "measured"], min_length=1,

@@ -23,12 +23,13 @@ import math
 from typing import Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import Field, field_validator, model_validator
 from sqlalchemy import select
 
 from framework import plotting_families
 from framework.balance import BalanceError
-from framework.config import ConfigError, ExperimentConfig, PluginRef
+from framework.config import (LIST_MAX, N_MAX, NAME_MAX, TRIALS_MAX, ConfigError, ConfigModel, ExperimentConfig,
+                              PluginRef)
 from framework.experiments import ExperimentKind, Unit
 from framework.packing import Observables, Packing, packing_fraction
 from framework.store import (BranchPointRow, BranchRow, MuMinRow, Observable, PackingRow,
@@ -39,21 +40,21 @@ from framework.volumes import (fan_triangles, line_volume, log_mu_grid, sheet_tr
 MEASURES = ("configuration", "parameter")
 
 
-class ParentSelection(BaseModel):
+class ParentSelection(ConfigModel):
     """Which stored packings are parents."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
-    experiment: str = Field(min_length=1, description="name of a stored jamming_ensemble experiment")
+    experiment: str = Field(min_length=1, max_length=NAME_MAX,
+                            description="name of a stored jamming_ensemble experiment")
     m: Literal[0] = Field(0, description="saddle order of the parents (branches grow from m = 0)")
     one_per_family: bool = Field(True, description="one parent per distinct family (lowest id), or every packing")
-    families: list[int] | None = Field(None, description="only these family labels (default: all)")
-    n: int | None = Field(None, ge=4, description="only parents with this N (default: all)")
+    families: list[int] | None = Field(None, max_length=TRIALS_MAX,
+                                       description="only these family labels (default: all)")
+    n: int | None = Field(None, ge=4, le=N_MAX, description="only parents with this N (default: all)")
 
 
-class MuGrid(BaseModel):
+class MuGrid(ConfigModel):
     """Log-spaced mu values at which V_m(mu) is stored."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
     low: float = Field(1e-4, gt=0.0)
     high: float = Field(10.0, gt=0.0)
     points: int = Field(51, ge=2, le=10000)
@@ -65,10 +66,9 @@ class MuGrid(BaseModel):
         return self
 
 
-class SlopeFit(BaseModel):
+class SlopeFit(ConfigModel):
     """mu range of the small-mu fit of log V_m^(1/m) against log mu."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
     mu_low: float = Field(1e-3, gt=0.0)
     mu_high: float = Field(3e-2, gt=0.0)
 
@@ -84,7 +84,7 @@ class SpringNetworkConfig(ExperimentConfig):
 
     kind: Literal["spring_network"]
     parents: ParentSelection
-    orders: list[int] = Field([1, 2], description="saddle orders to enumerate (1 and/or 2)")
+    orders: list[int] = Field([1, 2], max_length=2, description="saddle orders to enumerate (1 and/or 2)")
     enumerator: PluginRef = PluginRef(name="spring_network")
     stability: PluginRef = PluginRef(name="lp")
     minimizer: PluginRef = PluginRef(name="fire")
@@ -92,7 +92,7 @@ class SpringNetworkConfig(ExperimentConfig):
     measures: list[Literal["configuration", "parameter"]] = Field(
         list(MEASURES), description="volumes to integrate: configuration space and/or lambda space")
     slope_fit: list[SlopeFit] = Field(
-        [SlopeFit()], description="mu ranges of the small-mu fits of log V_m^(1/m) against log mu (one or a list)")
+        [SlopeFit()], max_length=LIST_MAX, description="mu ranges of the small-mu fits of log V_m^(1/m) against log mu (one or a list)")
     prefactor_mu: float = Field(1e-3, gt=0.0, description="mu at which V_m(mu) / mu^m is reported "
                                                          "(observable volume_prefactor; log-log interpolation)")
 

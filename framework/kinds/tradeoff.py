@@ -20,7 +20,8 @@ import numpy as np
 from pydantic import Field, ValidationInfo, field_validator
 
 from framework import plotting
-from framework.config import ConfigError, ExperimentConfig, parse_config
+from framework.config import (LIST_MAX, ConfigError, ExperimentConfig, FieldProblems, join_path, parse_config,
+                              split_problem)
 from framework.experiments import ExperimentKind, Unit
 from framework.store import BenchmarkRow, decode_array
 
@@ -36,18 +37,23 @@ def _setting_config(base: dict, override: dict, k: int, registry):
 class JammingTradeoffConfig(ExperimentConfig):
     kind: Literal["jamming_tradeoff"]
     base: dict[str, Any] = Field(description="a jamming_ensemble config without name and kind")
-    settings: list[dict[str, Any]] = Field(min_length=2, description="overrides; the first is the reference")
+    settings: list[dict[str, Any]] = Field(min_length=2, max_length=LIST_MAX,
+                                           description="overrides; the first is the reference")
 
     @field_validator("settings")
     @classmethod
     def _validate(cls, settings, info: ValidationInfo):
         base = info.data.get("base") or {}
         registry = (info.context or {}).get("registry")
+        problems = []
         for k, s in enumerate(settings):
             try:
                 _setting_config(base, s, k, registry)
             except ConfigError as exc:
-                raise ValueError("; ".join(f"settings.{k} (with base): {p}" for p in exc.problems)) from None
+                problems += [(join_path(str(k), path), f"{msg} (setting with base)")
+                             for path, msg in map(split_problem, exc.problems)]
+        if problems:
+            raise FieldProblems(problems)
         return settings
 
     def label(self, k: int) -> str:
