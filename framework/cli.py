@@ -1,15 +1,25 @@
 """The ``families`` command line.
 
-    families run FILE.yaml [--db URL] [--executor serial|process|dask] [--workers N]
+    families run FILE.yaml [--db URL] [--executor serial|process|dask] [--workers N] [--set KEY=VALUE ...]
     families plugins
     families experiments [--db URL]
-    families query NAME|--sql SQL [--experiment NAME] [--format table|csv]
-    families compare A B [--observable NAME]
+    families query NAME|--sql SQL [--experiment NAME] [--format table|csv|json]
+    families compare A B [--observable NAME] [--format table|csv|json]
     families plot FIGURE EXPERIMENT [-o PATH]
     families export EXPERIMENT (--packing ID | --family K) [--format json|xyz] [-o PATH]
 
-Bad input (config, plugin, database URL) prints one clear message and exits
-with code 2 before anything is written.
+Bad input (config, plugin, database URL, option) prints one clear message
+and exits with code 2 before anything is written.  Read commands (query,
+compare, plot, experiments) open the database read-only and never create
+one.  An experiment name may be a pipeline's: named queries then cover all
+its stages (an ``experiment`` column says which), and plot and compare take
+the one stage that fits or say which stages to name.
+
+``--format json`` prints a list of objects, one per row; JSON columns
+(parameters, config, summary, fitted, ...) are decoded, non-finite numbers
+are the strings "Infinity", "-Infinity" and "NaN" (JSON has none; the store
+spells them the same way), SQL NULL is null and binary columns are
+"<N bytes>".
 """
 from __future__ import annotations
 
@@ -92,6 +102,9 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--scheduler", default=None, help="Dask scheduler address (dask executor)")
     r.add_argument("--no-progress", action="store_true")
     r.add_argument("--replace", action="store_true", help="discard a stored run of the same name")
+    r.add_argument("--set", action="append", default=[], dest="overrides", metavar="KEY=VALUE",
+                   help="override a value of the file before validation (repeatable): KEY a dotted path "
+                        "(trials, enumerator.params.dphi, stages.1.trials), VALUE read as YAML")
 
     sub.add_parser("plugins", help="list installed plugins and their parameters")
     sub.add_parser("experiments", help="list experiment kinds and stored runs")
@@ -99,27 +112,35 @@ def _parser() -> argparse.ArgumentParser:
     q = sub.add_parser("query", help="named queries or raw SQL over the result database")
     q.add_argument("name", nargs="?", help=f"one of: table, {', '.join(NAMED_QUERIES)}")
     q.add_argument("--experiment", "-e", help="experiment name (named queries)")
-    q.add_argument("--sql", help="raw SQL instead of a named query")
-    q.add_argument("--format", choices=["table", "csv"], default="table")
+    q.add_argument("--sql", help="raw SQL instead of a named query (read-only)")
+    q.add_argument("--format", choices=["table", "csv", "json"], default="table")
 
     c = sub.add_parser("compare", help="set two experiments' observables side by side")
     c.add_argument("a")
     c.add_argument("b")
     c.add_argument("--observable", help="only this observable")
-    c.add_argument("--format", choices=["table", "csv"], default="table")
+    c.add_argument("--format", choices=["table", "csv", "json"], default="table")
 
     pl = sub.add_parser("plot", help="draw a figure of a stored experiment")
     pl.add_argument("figure")
     pl.add_argument("experiment")
     pl.add_argument("-o", "--output", help="output file (default results/EXPERIMENT_FIGURE.png)")
 
-    ex = sub.add_parser("export", help="export a stored packing as JSON or extended XYZ")
-    ex.add_argument("experiment")
+    ex = sub.add_parser("export", help="export stored packings as JSON, extended XYZ (ASE, OVITO) or GSD "
+                                       "(HOOMD, OVITO): one packing, a family or a whole experiment")
+    ex.add_argument("experiment", help="experiment name (a pipeline: its stages that hold packings)")
     g = ex.add_mutually_exclusive_group(required=True)
-    g.add_argument("--packing", type=int, help="packing id")
-    g.add_argument("--family", type=int, help="first packing of this family label")
-    ex.add_argument("--format", choices=["json", "xyz"], default="json")
-    ex.add_argument("-o", "--output", help="output file (default: stdout)")
+    g.add_argument("--packing", type=int, help="one packing, by id")
+    g.add_argument("--family", type=int, help="every packing with this family label (labels count within "
+                                              "each (N, mu): narrow with --n and --mu)")
+    g.add_argument("--all", action="store_true", help="every packing of the experiment")
+    ex.add_argument("--n", type=int, help="only packings of N disks (with --family or --all)")
+    ex.add_argument("--mu", type=float, help="only packings at this mu (with --family or --all)")
+    ex.add_argument("--distinct", action="store_true",
+                    help="one packing per (N, mu, family), the first stored (with --family or --all)")
+    ex.add_argument("--format", choices=["json", "xyz", "gsd"], default="json",
+                    help="json: an object (--packing) or a list; xyz and gsd: one frame per packing")
+    ex.add_argument("-o", "--output", help="output file (default: stdout; gsd needs one)")
     # --db after the subcommand too (families run FILE --db URL); SUPPRESS keeps a
     # --db given before the subcommand when none is given after it
     for sp in sub.choices.values():
@@ -132,8 +153,19 @@ def _fail(msg: str) -> int:
     return USAGE_ERROR
 
 
+class UsageProblem(Exception):
+    """A command cannot do what it was asked (unknown experiment, ambiguous
+    pipeline): one message, exit 2."""
+
+
 def print_rows(cols, rows, fmt="table", out=None):
     out = out or sys.stdout
+    if fmt == "json":
+        json_columns = _json_columns()
+        doc = [{str(c): _json_cell(v, str(c) in json_columns) for c, v in zip(cols, r)} for r in rows]
+        json.dump(doc, out, indent=1, allow_nan=False, default=str)
+        out.write("\n")
+        return
     if fmt == "csv":
         w = csv.writer(out)
         w.writerow(cols)
@@ -155,18 +187,118 @@ def _cell(v) -> str:
     return str(v)
 
 
-def cmd_run(args) -> int:
-    from framework.execution import make_executor
-    from framework.experiments import experiment_kinds, load, run_experiment
+def _json_columns() -> set[str]:
+    """Names of the store's JSON columns (and observables.parameters, JSON text)."""
+    from sqlalchemy import JSON
+
+    from framework.store import Base
+
+    return {c.name for t in Base.metadata.tables.values() for c in t.columns if isinstance(c.type, JSON)} | \
+        {"parameters"}
+
+
+def _json_cell(v, is_json: bool):
+    from framework.jsonfloat import NONFINITE_STRINGS, json_safe
+
+    if isinstance(v, (bytes, memoryview)):
+        return f"<{len(v)} bytes>"
+    if is_json and isinstance(v, str) and v[:1] in "{[":
+        try:
+            v = json.loads(v)
+        except ValueError:
+            return v
+    if isinstance(v, str) and v in NONFINITE_STRINGS:
+        return v
+    return json_safe(v)
+
+
+# -- experiments by name (a pipeline stands for its stages) --------------------------
+def find_experiment(store, name: str):
+    """The stored experiment ``name``, or UsageProblem listing the stored names."""
+    exp = store.find_experiment(name)
+    if exp is None:
+        names = sorted({e.name for e in store.experiments()})
+        shown = ", ".join(names[:40]) + (f", ... ({len(names)} in all)" if len(names) > 40 else "")
+        raise UsageProblem(f"no stored experiment named {name!r} in {store.url}; stored: {shown or '(none)'}")
+    return exp
+
+
+def stage_rows(store, exp) -> list:
+    """The experiments ``exp`` stands for: its stages if it is a pipeline
+    (those stored, in order), else itself."""
+    if exp.kind != "pipeline":
+        return [exp]
+    names = (exp.summary or {}).get("stages") or \
+        [s.get("name") for s in (exp.config or {}).get("stages", []) if isinstance(s, dict)]
+    rows = [store.find_experiment(n) for n in names]
+    return [r for r in rows if r is not None]
+
+
+def _one_stage(store, name: str, fits, what: str, prefer=None):
+    """The one experiment ``name`` means for a command that takes one: itself,
+    or the only stage of a pipeline for which ``fits(row)`` (of several, the
+    only one for which ``prefer(row)``); UsageProblem naming the stages to
+    choose from otherwise."""
+    exp = find_experiment(store, name)
+    if exp.kind != "pipeline":
+        return exp
+    stages = stage_rows(store, exp)
+    good = [r for r in stages if fits(r)]
+    if len(good) > 1 and prefer is not None and len([r for r in good if prefer(r)]) == 1:
+        good = [r for r in good if prefer(r)]
+    if len(good) == 1:
+        return good[0]
+    pick = good or stages
+    raise UsageProblem(f"{name!r} is a pipeline and {len(good) or 'none'} of its stages {what}; name one stage: "
+                       f"{', '.join(r.name for r in pick) or '(no stage is stored)'}")
+
+
+def _read_store(args):
+    """The database of a read command: opened read-only, never created."""
     from framework.store import Store
 
-    cfg = load(args.file)                 # validation first: nothing is written on bad input
-    store = Store(args.db)
+    return Store(args.db, create=False)
+
+
+def _source_of(exc: ConfigError, args, cfg, store) -> ConfigError:
+    """A ConfigError raised while running (a check against the database)
+    attributed to the file, and to the pipeline stage it came from."""
+    if exc.source.startswith(str(args.file)):
+        return exc
+    label = f"{args.file} (with --set {', '.join(args.overrides)})" if args.overrides else str(args.file)
+    if cfg.kind != "pipeline":
+        return exc.in_file(label)
+    from framework.experiments import experiment_kinds
+
+    stages = experiment_kinds()[cfg.kind].stages(cfg)
+    names = [s.name for s in stages]
+    stage = exc.experiment if exc.experiment in names else (exc.source if exc.source in names else None)
+    if stage is None:       # the first stage not finished is the one that refused
+        stage = next((s.name for s in stages if (row := store.find_experiment(s.name, s.config_hash())) is None
+                      or row.status != "done"), None)
+    return exc.in_file(label, stage)
+
+
+def cmd_run(args) -> int:
+    from framework.config import load_config
+    from framework.execution import make_executor
+    from framework.experiments import experiment_kinds, run_experiment
+    from framework.store import Store
+
+    kinds = experiment_kinds()
+    # validation first: nothing is written on bad input
+    cfg = load_config(args.file, kinds, overrides=args.overrides)
     if args.workers is not None and args.workers < 1:
-        return _fail(f"--workers must be >= 1 (got {args.workers})")
-    exp = run_experiment(cfg, store, make_executor(args.executor, args.workers, args.scheduler),
-                         progress=not args.no_progress, replace=args.replace)
-    names = [s.name for s in experiment_kinds()[cfg.kind].stages(cfg)] + [exp.name]
+        return _fail(f"--workers must be a whole number >= 1 (got {args.workers})")
+    if args.scheduler and args.executor != "dask":
+        return _fail(f"--scheduler is for --executor dask (got --executor {args.executor})")
+    executor = make_executor(args.executor, args.workers, args.scheduler)
+    store = Store(args.db)
+    try:
+        exp = run_experiment(cfg, store, executor, progress=not args.no_progress, replace=args.replace)
+    except ConfigError as exc:
+        raise _source_of(exc, args, cfg, store) from None
+    names = [s.name for s in kinds[cfg.kind].stages(cfg)] + [exp.name]
     for name in names:
         row = store.find_experiment(name)
         print(f"experiment {row.name!r} ({row.kind}) done; database {store.url}")
@@ -203,13 +335,18 @@ def cmd_plugins(args) -> int:
 
 def cmd_experiments(args) -> int:
     from framework.experiments import experiment_kinds
-    from framework.store import Store
 
     print("experiment kinds:")
     for name, k in sorted(experiment_kinds().items()):
         figs = f" [figures: {', '.join(k.plots)}]" if k.plots else ""
         print(f"  {name}: {k.description}{figs}")
-    store = Store(args.db)
+    try:
+        store = _read_store(args)
+    except StoreError as exc:
+        if args.db or os.environ.get("FAMILIES_DB"):
+            raise                       # a database was named: it must be there
+        print(f"\nno stored runs: {exc}")
+        return 0
     cols, rows = store.sql(
         "SELECT e.id, e.name, e.kind, e.status, e.created, e.config_hash, "
         "(SELECT COUNT(*) FROM work_units u WHERE u.experiment_id = e.id) AS units, "
@@ -220,37 +357,57 @@ def cmd_experiments(args) -> int:
     return 0
 
 
-def cmd_query(args) -> int:
-    from framework.store import Store
+def _query_listing() -> str:
+    return "table: observables, one row per parameter set; " + \
+        "; ".join(f"{k}: {v[0]}" for k, v in NAMED_QUERIES.items())
 
-    if args.name == "table" and not args.sql:
-        if not args.experiment:
-            return _fail("query 'table' needs --experiment NAME")
+
+def cmd_query(args) -> int:
+    if args.sql and args.name:
+        return _fail(f"give a named query ({args.name!r}) or --sql, not both")
+    if not args.sql and args.name is None:
+        return _fail(f"name a query or pass --sql; named queries are {_query_listing()}")
+    if not args.sql and args.name != "table" and args.name not in NAMED_QUERIES:
+        return _fail(f"unknown query {args.name!r}; named queries are {_query_listing()}; or pass --sql")
+    if not args.sql and not args.experiment:
+        return _fail(f"query {args.name!r} needs --experiment NAME")
+    store = _read_store(args)
+    if args.sql:
         try:
-            cols, rows = observables_table(Store(args.db), args.experiment)
-        except LookupError as exc:
-            return _fail(str(exc))
+            cols, rows = store.sql(args.sql)
+        except ReadOnlyQuery as exc:
+            return _fail(f"{exc} (families query only reads; the tables are documented in docs/database.md)")
+        except Exception as exc:  # SQL errors are the user's input
+            return _fail(f"query failed: {exc.__class__.__name__}: {str(exc).splitlines()[0]}")
         print_rows(cols, rows, args.format)
         return 0
-    if args.sql:
-        statement, params = args.sql, {}
-    elif args.name in NAMED_QUERIES:
-        if not args.experiment:
-            return _fail(f"query {args.name!r} needs --experiment NAME")
-        statement, params = NAMED_QUERIES[args.name][1], {"experiment": args.experiment}
-    else:
-        listing = "table: observables, one row per parameter set; " + \
-            "; ".join(f"{k}: {v[0]}" for k, v in NAMED_QUERIES.items())
-        return _fail(f"unknown query {args.name!r}; named queries are {listing}; or pass --sql")
-    store = Store(args.db)
-    try:
-        cols, rows = store.sql(statement, params)
-    except ReadOnlyQuery as exc:
-        return _fail(f"{exc} (families query only reads; the tables are documented in docs/database.md)")
-    except Exception as exc:  # SQL errors are the user's input
-        return _fail(f"query failed: {exc.__class__.__name__}: {str(exc).splitlines()[0]}")
+    exp = find_experiment(store, args.experiment)
+    stages = stage_rows(store, exp)
+    cols, rows = [], []
+    for stage in stages:
+        if args.name == "table":
+            c, r = observables_table(store, stage.name)
+        else:
+            c, r = store.sql(NAMED_QUERIES[args.name][1], {"experiment": stage.name})
+        cols, rows = _union(cols, rows, c, r)
+        if exp.kind == "pipeline":
+            rows[len(rows) - len(r):] = [(stage.name,) + tuple(x) for x in rows[len(rows) - len(r):]]
+    if exp.kind == "pipeline":
+        cols = ["experiment"] + cols
     print_rows(cols, rows, args.format)
     return 0
+
+
+def _union(cols: list, rows: list, new_cols, new_rows):
+    """Rows of two tables under the union of their columns (None where absent)."""
+    new_cols = list(new_cols)
+    if cols == new_cols or not cols:
+        return new_cols, rows + [tuple(r) for r in new_rows]
+    merged = cols + [c for c in new_cols if c not in cols]
+    old = [tuple(r) + (None,) * (len(merged) - len(cols)) for r in rows]
+    index = {c: k for k, c in enumerate(new_cols)}
+    new = [tuple(r[index[c]] if c in index else None for c in merged) for r in new_rows]
+    return merged, old + new
 
 
 def compare_rows(store, a: str, b: str, observable: str | None = None):
@@ -271,60 +428,90 @@ def compare_rows(store, a: str, b: str, observable: str | None = None):
 
 
 def cmd_compare(args) -> int:
-    from framework.store import Store
+    store = _read_store(args)
 
-    try:
-        rows = compare_rows(Store(args.db), args.a, args.b, args.observable)
-    except LookupError as exc:
-        return _fail(str(exc))
-    print_rows(["observable", "parameters", args.a, args.b, "difference", "error"], rows, args.format)
+    def keys(rows) -> set:
+        return {(o.observable, o.parameters) for r in rows for o in store.observables(r.id)
+                if args.observable is None or o.observable == args.observable}
+
+    # a pipeline stands for the one stage whose observables meet the other side's
+    other = keys(stage_rows(store, find_experiment(store, args.b)))
+    a = _one_stage(store, args.a, lambda r: bool(keys([r]) & other), f"share observables with {args.b!r}")
+    mine = keys([a])
+    b = _one_stage(store, args.b, lambda r: bool(keys([r]) & mine), f"share observables with {a.name!r}")
+    rows = compare_rows(store, a.name, b.name, args.observable)
+    names = [a.name, b.name] if a.name != b.name else [f"{a.name} (a)", f"{b.name} (b)"]
+    print_rows(["observable", "parameters", *names, "difference", "error"], rows, args.format)
     return 0
 
 
 def cmd_plot(args) -> int:
+    from framework.config import parse_config
     from framework.experiments import experiment_kinds
     from framework.plugins import default_registry
-    from framework.config import parse_config
-    from framework.store import Store
 
-    store = Store(args.db)
-    exp = store.find_experiment(args.experiment)
-    if exp is None:
-        return _fail(f"no stored experiment named {args.experiment!r}")
+    store = _read_store(args)
     kinds = experiment_kinds()
+    # a pipeline stands for its stage that draws the figure (or the one that lists it in `figures`)
+    exp = _one_stage(store, args.experiment, lambda r: args.figure in getattr(kinds.get(r.kind), "plots", {}),
+                     f"draw figure {args.figure!r}",
+                     prefer=lambda r: args.figure in (r.config or {}).get("figures", []))
     kind = kinds[exp.kind]
     if args.figure not in kind.plots:
         return _fail(f"experiment kind {exp.kind!r} has no figure {args.figure!r}; "
                      f"available: {', '.join(kind.plots) or '(none)'}")
     cfg = parse_config(exp.config, f"<stored config of {exp.name}>", kinds, default_registry())
     out = Path(args.output or Path(cfg.figure_dir) / f"{exp.name}_{args.figure}.png")
+    if not out.parent.is_dir() and args.output:
+        return _fail(f"-o {args.output}: folder {str(out.parent)!r} does not exist")
     print(kind.plots[args.figure](store, exp, cfg, out))
     return 0
 
 
 def cmd_export(args) -> int:
-    from framework.export import to_json, to_xyz
-    from framework.store import PackingRow, Store, row_packing
-    from sqlalchemy import select
+    from framework import export
+    from framework.store import Store
 
-    store = Store(args.db)
+    if args.packing is not None and (args.n is not None or args.mu is not None or args.distinct):
+        return _fail("--n, --mu and --distinct choose among packings: use them with --family or --all")
+    if args.format == "gsd" and not args.output:
+        return _fail("--format gsd writes a binary file: give -o PATH")
+    if args.output and not Path(args.output).resolve().parent.is_dir():
+        return _fail(f"-o {args.output}: folder {str(Path(args.output).resolve().parent)!r} does not exist")
+    store = Store(args.db, create=False)
     exp = store.find_experiment(args.experiment)
     if exp is None:
-        return _fail(f"no stored experiment named {args.experiment!r}")
-    with store.sessions() as s:
-        q = select(PackingRow).where(PackingRow.experiment_id == exp.id)
-        q = q.where(PackingRow.id == args.packing) if args.packing is not None else \
-            q.where(PackingRow.family == args.family).order_by(PackingRow.id)
-        row = s.scalars(q).first()
-    if row is None:
-        what = f"packing id {args.packing}" if args.packing is not None else f"family {args.family}"
-        return _fail(f"experiment {args.experiment!r} has no {what}")
-    text = (to_json if args.format == "json" else to_xyz)(row_packing(row), row)
-    if args.output:
-        Path(args.output).write_text(text)
-        print(args.output)
+        names = sorted({e.name for e in store.experiments()})
+        return _fail(f"no stored experiment named {args.experiment!r}; stored: {', '.join(names) or '(none)'}")
+    stages = export.stage_experiments(store, exp)
+    if exp.kind == "pipeline":
+        if not stages:
+            return _fail(f"{exp.name!r} is a pipeline and none of its stages holds packings")
+        print(f"families: {exp.name!r} is a pipeline; exporting from its stages "
+              f"{', '.join(e.name for e in stages)}", file=sys.stderr)
+    selected = [(e, export.select_rows(store, e, packing=args.packing, family=args.family, n=args.n, mu=args.mu,
+                                       distinct=args.distinct)) for e in stages]
+    selected = [(e, rows) for e, rows in selected if rows]
+    if not selected:
+        what = f"packing id {args.packing}" if args.packing is not None else \
+            f"family {args.family}" if args.family is not None else "packings"
+        where = "".join(f" at {k} = {v:g}" for k, v in (("N", args.n), ("mu", args.mu)) if v is not None)
+        return _fail(f"experiment {args.experiment!r} has no {what}{where}")
+    recs = (rec for e, rows in selected for rec in export.records(rows, e))
+    if args.format == "gsd":
+        count = export.write_gsd(recs, args.output)
     else:
-        sys.stdout.write(text)
+        out = open(args.output, "w") if args.output else sys.stdout
+        try:
+            if args.format == "json":
+                count = export.write_json(recs, out, as_list=args.packing is None)
+            else:
+                count = export.write_xyz(recs, out)
+        finally:
+            if args.output:
+                out.close()
+    if args.output:
+        print(f"{args.output}: {count} packing(s), {args.format}")
     return 0
 
 
@@ -338,7 +525,7 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
         return COMMANDS[args.command](args)
-    except (ConfigError, StoreError, UnknownPlugin, ExperimentConflict) as exc:
+    except (ConfigError, StoreError, UnknownPlugin, ExperimentConflict, UsageProblem) as exc:
         return _fail(str(exc))
     except KeyboardInterrupt:
         print("families: interrupted; finished units are stored, run again to resume", file=sys.stderr)

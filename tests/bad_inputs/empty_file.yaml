@@ -1,0 +1,1 @@
+# expect: must hold a mapping; empty file

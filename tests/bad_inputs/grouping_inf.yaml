@@ -1,0 +1,8 @@
+# expect: grouping.phi_tol; less than 0.1; inf
+name: small
+kind: jamming_ensemble
+seed: 3
+n: 6
+trials: 4
+trials_per_unit: 2
+grouping: {phi_tol: .inf}

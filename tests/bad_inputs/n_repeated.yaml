@@ -1,0 +1,7 @@
+# expect: n; twice
+name: small
+kind: jamming_ensemble
+seed: 3
+n: [6, 6]
+trials: 4
+trials_per_unit: 2

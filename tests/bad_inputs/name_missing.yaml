@@ -1,0 +1,6 @@
+# expect: name; required field is missing
+kind: jamming_ensemble
+seed: 3
+n: 6
+trials: 4
+trials_per_unit: 2

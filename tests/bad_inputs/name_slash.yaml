@@ -1,0 +1,7 @@
+# expect: name; letters, digits; 'runs/a'
+name: runs/a
+kind: jamming_ensemble
+seed: 3
+n: 6
+trials: 4
+trials_per_unit: 2

@@ -1,0 +1,2 @@
+# expect: must hold a mapping; empty file
+# nothing here

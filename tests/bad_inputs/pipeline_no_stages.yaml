@@ -1,0 +1,4 @@
+# expect: stages; at least 1
+name: pipe
+kind: pipeline
+stages: []

@@ -1,0 +1,2 @@
+# expect: must hold a mapping; a str
+just some words

@@ -1,0 +1,7 @@
+# a valid config, for the command-line cases in cases.yaml
+name: small
+kind: jamming_ensemble
+seed: 3
+n: 6
+trials: 4
+trials_per_unit: 2

@@ -1,0 +1,5 @@
+# expect: fits; 'nofit'
+name: z
+kind: z_prediction
+fits: [nofit]
+ensembles: [{experiment: x, n: 12}]
