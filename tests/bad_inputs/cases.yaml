@@ -212,7 +212,6 @@
   argv: [export, small, --packing, "1"]
   expect: ["no such file"]
   db: missing
-  xfail: "until cmd_export (its owner) opens Store(url, create=False)"
 - id: export_unknown_experiment
   argv: [export, nope, --packing, "1"]
   expect: ["nope"]
@@ -221,7 +220,6 @@
   argv: [export, pj, --packing, "1", -o, "{tmp}/no/such/folder/p.json"]
   expect: ["does not exist"]
   db: existing
-  xfail: "until cmd_export (its owner) refuses -o into a missing folder"
 - id: export_needs_packing_or_family
   argv: [export, pj]
   expect: ["one of the arguments --packing --family"]
