@@ -363,6 +363,7 @@ class Store:
                 if self.backend == "postgresql":
                     conn.exec_driver_sql("SELECT pg_advisory_xact_lock(7262031)")
                 Base.metadata.create_all(conn)
+                _add_missing_columns(conn, self.url)
         except (SQLAlchemyError, ModuleNotFoundError) as exc:
             raise StoreError(f"cannot open database {self.url!r}: {_first_line(exc)}{_driver_hint(exc)}") from None
         self._schema = True
@@ -660,6 +661,22 @@ def _sqlite_transactions(engine: Engine, write: bool) -> None:
     def _begin(conn):
         immediate = write and not conn.get_execution_options().get("families_read_only")
         conn.exec_driver_sql("BEGIN IMMEDIATE" if immediate else "BEGIN")
+
+
+def _add_missing_columns(conn, url: str) -> None:
+    """Bring a database made by an earlier version up to this schema: columns
+    added since (all nullable) are added; anything else is refused."""
+    insp = inspect(conn)
+    for table in Base.metadata.sorted_tables:
+        have = {c["name"] for c in insp.get_columns(table.name)}
+        for col in table.columns:
+            if col.name in have:
+                continue
+            if not col.nullable:
+                raise StoreError(f"database {url!r}: table {table.name} lacks column {col.name}, which this "
+                                 "version cannot add; use a new database (--db) for this version")
+            ddl = col.type.compile(dialect=conn.dialect)
+            conn.exec_driver_sql(f'ALTER TABLE {table.name} ADD COLUMN "{col.name}" {ddl}')
 
 
 def _first_line(exc) -> str:
