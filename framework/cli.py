@@ -470,7 +470,6 @@ def cmd_plot(args) -> int:
 
 def cmd_export(args) -> int:
     from framework import export
-    from framework.store import Store
 
     if args.packing is not None and (args.n is not None or args.mu is not None or args.distinct):
         return _fail("--n, --mu and --distinct choose among packings: use them with --family or --all")
@@ -478,25 +477,20 @@ def cmd_export(args) -> int:
         return _fail("--format gsd writes a binary file: give -o PATH")
     if args.output and not Path(args.output).resolve().parent.is_dir():
         return _fail(f"-o {args.output}: folder {str(Path(args.output).resolve().parent)!r} does not exist")
-    store = Store(args.db, create=False)
-    exp = store.find_experiment(args.experiment)
-    if exp is None:
-        names = sorted({e.name for e in store.experiments()})
-        return _fail(f"no stored experiment named {args.experiment!r}; stored: {', '.join(names) or '(none)'}")
-    stages = export.stage_experiments(store, exp)
-    if exp.kind == "pipeline":
-        if not stages:
-            return _fail(f"{exp.name!r} is a pipeline and none of its stages holds packings")
-        print(f"families: {exp.name!r} is a pipeline; exporting from its stages "
-              f"{', '.join(e.name for e in stages)}", file=sys.stderr)
+    store = _read_store(args)
+    exp = find_experiment(store, args.experiment)
     selected = [(e, export.select_rows(store, e, packing=args.packing, family=args.family, n=args.n, mu=args.mu,
-                                       distinct=args.distinct)) for e in stages]
+                                       distinct=args.distinct)) for e in stage_rows(store, exp)]
     selected = [(e, rows) for e, rows in selected if rows]
     if not selected:
         what = f"packing id {args.packing}" if args.packing is not None else \
             f"family {args.family}" if args.family is not None else "packings"
         where = "".join(f" at {k} = {v:g}" for k, v in (("N", args.n), ("mu", args.mu)) if v is not None)
-        return _fail(f"experiment {args.experiment!r} has no {what}{where}")
+        return _fail(f"experiment {args.experiment!r} has no {what}{where}"
+                     + (" in any of its stages" if exp.kind == "pipeline" else ""))
+    if exp.kind == "pipeline":
+        print(f"families: {exp.name!r} is a pipeline; exporting from its stages "
+              f"{', '.join(e.name for e, _ in selected)}", file=sys.stderr)
     recs = (rec for e, rows in selected for rec in export.records(rows, e))
     if args.format == "gsd":
         count = export.write_gsd(recs, args.output)

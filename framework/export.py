@@ -158,30 +158,6 @@ def records(rows: Iterable, experiment=None, recompute_forces: bool = True) -> I
         yield Record(packing, row, net, forces, source if forces is not None else None, experiment)
 
 
-def stage_experiments(store, experiment) -> list:
-    """The experiments whose packings an export of ``experiment`` reads: itself,
-    or for a pipeline its stages (in order) that hold packings."""
-    from sqlalchemy import func, select
-
-    from framework.store import PackingRow
-
-    if experiment.kind != "pipeline":
-        return [experiment]
-    names = (experiment.summary or {}).get("stages") or \
-        [s.get("name") for s in (experiment.config or {}).get("stages", []) if isinstance(s, dict)]
-    out = []
-    for name in names:
-        stage = store.find_experiment(name)
-        if stage is None:
-            continue
-        with store.sessions() as s:
-            count = s.scalar(select(func.count()).select_from(PackingRow)
-                             .where(PackingRow.experiment_id == stage.id))
-        if count:
-            out.append(stage)
-    return out
-
-
 def select_rows(store, experiment, packing: int | None = None, family: int | None = None, n: int | None = None,
                 mu: float | None = None, distinct: bool = False) -> list:
     """Packing rows of ``experiment`` by id: one (``packing``), a family label
@@ -475,6 +451,6 @@ def to_xyz(rec: Record) -> str:
     return xyz_frame(rec)
 
 
-__all__ = ["FORMATS", "Record", "records", "stage_experiments", "to_dict", "to_json", "to_xyz", "xyz_frame",
+__all__ = ["FORMATS", "Record", "records", "select_rows", "to_dict", "to_json", "to_xyz", "xyz_frame",
            "write_json", "write_xyz", "gsd_frame", "write_gsd", "gsd_meta", "gsd_text", "centred", "scalars",
            "experiment_parameters", "record_of"]
