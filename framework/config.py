@@ -18,7 +18,8 @@ before a config validates.  What is refused, beyond each field's own bounds:
 * a non-finite number (``.inf``, ``.nan``) in any float field or plugin
   parameter, unless the field says it takes inf (``json_schema_extra=INF_OK``,
   as ``mu``: inf means no sliding); NaN is never accepted;
-* counts past the limits below, each derived from memory (docs/config.md).
+* counts past the limits below, each derived from memory (the comment at each
+  limit says how; the fields' descriptions repeat the limit).
 
 ``-0.0`` is read as ``0.0`` everywhere, so ``mu: -0.0`` and ``mu: 0`` give
 the same config, unit keys and hash.
