@@ -26,25 +26,45 @@ def save(fig, path: str | Path) -> Path:
     return path
 
 
+# the paper's Fig. 1a: mu = 0 circles, 0.002 triangles, 0.02 squares, 0.2 crosses
+Q2_MARKERS = "o^sxD+v*"
+
+
+def visible_marker(marker: str, colour, lw: float = 1.0) -> dict:
+    """scatter() keywords that draw ``marker`` visibly: an open symbol for a
+    filled marker (edge in ``colour``), the strokes themselves in ``colour``
+    for a line-only marker such as ``x`` or ``+`` (with facecolors="none"
+    matplotlib draws those in no colour at all)."""
+    from matplotlib.markers import MarkerStyle
+
+    if MarkerStyle(marker).is_filled():
+        return {"marker": marker, "facecolors": "none", "edgecolors": colour, "linewidths": lw}
+    return {"marker": marker, "color": colour, "linewidths": lw}
+
+
 def q2_phi(store, experiment, cfg, path):
     """Fig. 1a: q2 versus phi_J of the distinct packings (one point per family,
-    marker size by how often it was found), one series per mu."""
-    fig, ax = figure()
-    markers = "os^xD+v*"
-    for k, mu in enumerate(sorted({r.mu for r in store.packings(experiment.id)})):
+    marker area by how often it was found), one series per mu, m = 0 and 1."""
+    fig, ax = figure(5.0, 5.0)
+    mus = sorted({r.mu for r in store.packings(experiment.id)})
+    for k, mu in enumerate(mus):
         rows = [r for r in store.packings(experiment.id, mu=mu) if r.family is not None]
         fams = sorted({(r.n, r.family) for r in rows})
         phi = np.array([np.mean([r.phi for r in rows if (r.n, r.family) == f]) for f in fams])
         q2 = np.array([np.mean([r.q2 for r in rows if (r.n, r.family) == f]) for f in fams])
         cnt = np.array([sum((r.n, r.family) == f for r in rows) for f in fams])
         m = np.array([[r.saddle_order for r in rows if (r.n, r.family) == f][0] for f in fams])
-        keep = m <= 1
-        ax.scatter(phi[keep], q2[keep], s=12 + 60 * cnt[keep] / max(cnt.max(), 1), marker=markers[k % len(markers)],
-                   facecolors="none", edgecolors=f"C{k}", label=f"mu = {mu:g} ({len(fams)} distinct)")
-    ax.set_xlabel(r"$\phi_J$")
-    ax.set_ylabel(r"$q_2$ (non-rattlers)")
-    ax.set_title(f"{experiment.name}: distinct packings, m <= 1")
-    ax.legend(fontsize=8)
+        keep = (m >= 0) & (m <= 1)
+        ax.scatter(phi[keep], q2[keep], s=12 + 60 * cnt[keep] / max(cnt.max(), 1),
+                   **visible_marker(Q2_MARKERS[k % len(Q2_MARKERS)], f"C{k}"), zorder=3 + len(mus) - k,
+                   label=f"mu = {mu:g}: {int(np.sum(keep & (m == 0)))} distinct with m = 0, "
+                         f"{int(np.sum(keep & (m == 1)))} with m = 1")
+    ax.set_xlabel(r"packing fraction at jamming onset $\phi_J$")
+    ax.set_ylabel(r"$q_2$ of the distance matrix (non-rattlers)")
+    ax.set_title(f"{experiment.name}: distinct packings with m = 0 and 1\n"
+                 "(marker area grows with how often it was found; lower mu on top)", fontsize=8)
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=1 if len(mus) <= 4 else 2,
+              frameon=False)
     return save(fig, path)
 
 
@@ -85,11 +105,23 @@ def tradeoff(store, experiment, cfg, path):
                    label=labels[k] + (" (error 0)" if exact else ""))
     ax.set_xscale("log")
     ax.set_yscale("log")
-    ax.set_xlabel("seconds per evaluation")
-    ax.set_ylabel("mean |error| against the reference")
-    ax.set_title(f"{experiment.name}: speed and accuracy")
+    what, per, over = _tradeoff_quantity({r.subject for r in rows})
+    ax.set_xlabel(f"seconds per {per}")
+    ax.set_ylabel(f"mean {what}\n(against the reference setting, {over})", fontsize=9)
+    ax.set_title(f"{experiment.name}: speed and accuracy", fontsize=10)
     ax.legend(fontsize=7)
     return save(fig, path)
+
+
+def _tradeoff_quantity(subjects: set[str]) -> tuple[str, str, str]:
+    """(error quantity, unit of time, what is compared) of a benchmarks table's
+    subjects: the jamming trade-off compares phi_J of trials from the same
+    initial states, the stability trade-off mu_min of the same stored packings."""
+    if subjects and all(s.startswith("mu_min") for s in subjects):
+        return r"$|\mu_{\min} - \mu_{\min}^{\rm ref}|$", "packing", "same packings"
+    if subjects == {"jamming"}:
+        return r"$|\phi_J - \phi_J^{\rm ref}|$", "packing", "same initial states"
+    return "|error| (" + ", ".join(sorted(subjects)) + ")", "evaluation", "as stored"
 
 
 def _log_mu(mu):
@@ -120,30 +152,49 @@ def ensemble_z_mu(store, experiment, cfg, path):
         ok = _log_mu(mu)
         ax.errorbar(mu[ok], z[ok], yerr=e[ok], fmt="sdv^o"[k % 5], mfc="none", label=f"N = {n}")
     ax.set_xscale("log")
-    ax.set_xlabel(r"$\mu$")
-    ax.set_ylabel(r"$\langle z \rangle$ (non-rattlers)")
+    ax.set_xlabel(r"friction coefficient $\mu$")
+    ax.set_ylabel(r"mean contact number $\langle z \rangle$ (non-rattlers)")
     ax.legend()
     ax.set_title(experiment.name)
     return save(fig, path)
 
 
-def ensemble_pm(store, experiment, cfg, path):
-    """Measured P_m(mu) of a jamming ensemble at its first N (symbols of Fig. 4b)."""
-    fig, ax = figure()
-    n0 = cfg.n[0]
+# the paper's Fig. 4b: m = 0 circles, 1 squares, 2 crosses, ..., one symbol per order
+PM_MARKERS = "osxD^v<>ph*+d1234"
+
+
+def ensemble_pm(store, experiment, cfg, path, n: int | None = None):
+    """Measured P_m(mu) of a jamming ensemble (symbols of Fig. 4b), one panel
+    per N of the experiment, or only ``n``.  Each P_m is the fraction of the
+    jammed packings at that (N, mu) with saddle order m, over all of them:
+    hyperstatic (m < 0) packings are drawn (grey) and counted in the total."""
     series = _observable_series(store, experiment.id, "P_m", ("n", "m"))
-    for (n, m), pts in sorted(series.items()):
-        if n != n0:
-            continue
-        pts = sorted((p["mu"], v, e) for p, v, e in pts)
-        mu, pm, e = (np.array(x, dtype=float) for x in zip(*pts))
-        ok = _log_mu(mu)
-        ax.errorbar(mu[ok], pm[ok], yerr=e[ok], fmt="o", ms=3, color=f"C{m % 10}", label=f"m = {m}")
-    ax.set_xscale("log")
-    ax.set_xlabel(r"$\mu$")
-    ax.set_ylabel(r"$P_m(\mu)$")
-    ax.set_title(f"{experiment.name}, N = {n0}")
-    ax.legend(fontsize=6, ncol=2)
+    ns = sorted({key[0] for key in series})
+    if n is not None:
+        if n not in ns:
+            raise ValueError(f"experiment {experiment.name!r} has P_m at N in {ns}, not at N = {n}")
+        ns = [n]
+    fig, axes = _panels(max(len(ns), 1), 4.6, 4.2)
+    axes = list(np.atleast_1d(axes))
+    for ax, n_ in zip(axes, ns):
+        width = n_ // 2                      # m = 0 .. N/2 - 1
+        for (nn, m), pts in sorted(series.items()):
+            if nn != n_:
+                continue
+            pts = sorted((p["mu"], v, e) for p, v, e in pts)
+            mu, pm, e = (np.array(x, dtype=float) for x in zip(*pts))
+            ok = _log_mu(mu)
+            colour = _m_color(m, width) if m >= 0 else "0.45"
+            ax.errorbar(mu[ok], pm[ok], yerr=e[ok], fmt=PM_MARKERS[m % len(PM_MARKERS)] if m >= 0 else "x",
+                        ms=3.5, mfc="none", mew=0.9, elinewidth=0.7, color=colour,
+                        label=f"m = {m}" + (" (hyperstatic)" if m < 0 else ""))
+        ax.set_xscale("log")
+        ax.set_xlabel(r"friction coefficient $\mu$")
+        ax.set_title(f"N = {n_}", fontsize=9)
+        ax.legend(fontsize=5, ncol=2)
+    axes[0].set_ylabel(r"$P_m(\mu)$ = fraction of the jammed packings at $\mu$" "\n"
+                       r"with saddle order $m$ (all $m$ counted, $m < 0$ too)", fontsize=8)
+    fig.suptitle(f"{experiment.name}: measured P_m (bars: binomial standard error)", fontsize=9)
     return save(fig, path)
 
 
@@ -170,6 +221,21 @@ def _m_color(m: int, width: int):
     return matplotlib.colormaps["turbo"](0.05 + 0.9 * m / max(width - 1, 1))
 
 
+def _m_colorbar(fig, ax, width: int):
+    """A colour bar naming the saddle order of every curve coloured by :func:`_m_color`."""
+    import matplotlib
+    from matplotlib.colors import BoundaryNorm, ListedColormap
+
+    cmap = ListedColormap([_m_color(m, width) for m in range(width)])
+    norm = BoundaryNorm(np.arange(width + 1) - 0.5, width)
+    bar = fig.colorbar(matplotlib.cm.ScalarMappable(norm=norm, cmap=cmap), ax=ax, pad=0.02, aspect=30)
+    bar.set_ticks(range(0, width, 1 if width <= 16 else 2))
+    bar.ax.tick_params(labelsize=7)
+    bar.ax.minorticks_off()
+    bar.set_label("saddle order m", fontsize=8)
+    return bar
+
+
 RATTLER_NOTE = "N' counting: N' ~ Binomial(N, 1 - r(mu)), r measured at N = {n0} (an input)"
 
 
@@ -184,14 +250,13 @@ def model_pm(store, experiment, cfg, path):
     n = stored_fit(store, experiment.name).n
     model, row, backbone, label = _fit_curves(store, experiment.name, mu, n)
     p = model.mixed_probabilities(mu, n, backbone)
-    fig, ax = figure()
+    fig, ax = figure(5.6, 4.0)
     for m in range(p.shape[1]):
-        ax.plot(mu, p[:, m], color=_m_color(m, p.shape[1]), lw=1,
-                label=f"m = {m}" if m in (0, 1, p.shape[1] - 1) else None)
-    ax.legend(fontsize=6, title="peaks move right with m", title_fontsize=6)
+        ax.plot(mu, p[:, m], color=_m_color(m, p.shape[1]), lw=1.2)
+    _m_colorbar(fig, ax, p.shape[1])
     ax.set_xscale("log")
-    ax.set_xlabel(r"$\mu$")
-    ax.set_ylabel(r"$P_m(\mu)$")
+    ax.set_xlabel(r"friction coefficient $\mu$")
+    ax.set_ylabel(r"$P_m(\mu)$ of the model (peaks move right with $m$)")
     ax.set_title(f"{label}\nN = {n}, {_fmt_params(row.fitted or row.model_params)}", fontsize=8)
     if backbone is not None:
         ax.text(0.02, 0.5, RATTLER_NOTE.format(n0=n), transform=ax.transAxes, fontsize=6)
@@ -211,6 +276,7 @@ def measured_pm(store, fit_names, ensemble, path):
     n = ensemble.n
     mu_s, m_s, _, _ = ensemble_samples(store, ensemble)
     inside = (m_s >= 0) & (m_s <= n // 2 - 1)   # the widest range of any counting
+    left_out = (int(np.sum(m_s < 0)), int(np.sum(m_s > n // 2 - 1)), int(m_s.size))
     mu_u, counts = saddle_order_histograms(mu_s[inside], m_s[inside], n)
     tot = counts.sum(axis=1, keepdims=True)
     p = counts / np.maximum(tot, 1)
@@ -224,25 +290,29 @@ def measured_pm(store, fit_names, ensemble, path):
     for ax in axes.flat[len(fit_names):]:
         ax.set_visible(False)
     axes = list(axes.flat)
-    markers = "osxD^v<>ph*+d1234"
     for ax, name in zip(axes, fit_names):
         for m in range(counts.shape[1]):
             if counts[:, m].sum() == 0:
                 continue
-            ax.errorbar(mu_u[ok], p[ok, m], yerr=err[ok, m], fmt=markers[m % len(markers)], ms=3, mfc="none",
+            ax.errorbar(mu_u[ok], p[ok, m], yerr=err[ok, m], fmt=PM_MARKERS[m % len(PM_MARKERS)], ms=3, mfc="none",
                         color=_m_color(m, counts.shape[1]), label=f"m = {m}")
         model, row, backbone, label = _fit_curves(store, name, grid, n)
         curves = model.mixed_probabilities(grid, n, backbone)
         for m in range(curves.shape[1]):
             ax.plot(grid, curves[:, m], "-", color=_m_color(m, curves.shape[1]), lw=1)
         ax.set_xscale("log")
-        ax.set_xlabel(r"$\mu$")
+        ax.set_xlabel(r"friction coefficient $\mu$")
         ax.set_title(f"{label}\nchi2/dof = {row.chi2:.0f}/{row.dof}", fontsize=8)
         if backbone is not None:
             ax.text(0.02, 0.5, RATTLER_NOTE.format(n0=row.n), transform=ax.transAxes, fontsize=5)
     for ax in axes[::cols]:
         ax.set_ylabel(rf"$P_m(\mu)$, N = {n}: measured (symbols), fit (lines)", fontsize=8)
     axes[0].legend(fontsize=5, ncol=2)
+    hyper, above, total = left_out
+    fig.suptitle(rf"Measured $P_m$ normalised at each $\mu$ over the jammed packings with "
+                 rf"$0 \leq m \leq N/2 - 1 = {n // 2 - 1}$: left out {hyper} hyperstatic ($m < 0$)"
+                 + (f" and {above} with m > {n // 2 - 1}" if above else "") + f" of {total}"
+                 "\n(the P_m figure of the ensemble itself counts every jammed packing, m < 0 too)", fontsize=9)
     return save(fig, path)
 
 
@@ -309,8 +379,8 @@ def z_of_mu(store, experiment, cfg, path):
                      label=f"{fit} N={n}" + ("" if kind == "none" else f" ({kind})"))
     axr.axhline(0.0, color="k", lw=0.5)
     axr.set_xscale("log")
-    axr.set_xlabel(r"$\mu$")
-    axr.set_ylabel("measured - predicted (bars: 1 SE)")
+    axr.set_xlabel(r"friction coefficient $\mu$")
+    axr.set_ylabel(r"$\langle z \rangle$ measured $-$ predicted (bars: 1 SE)")
     axr.legend(fontsize=5, ncol=2)
     ax.set_ylabel(rf"$\langle z \rangle$ ({cfg.z_measure})")
     note = ("\n" + RATTLER_NOTE.format(n0=n0)) if n0 is not None else ""
@@ -356,15 +426,15 @@ def fit_diagnostics(store, fit_names, path):
             axes[2].set_xticks(np.arange(mu.size), [f"{x:.2g}" for x in mu], rotation=90, fontsize=6)
     axes[0].set_xscale("log")
     axes[0].set_yscale("log")
-    axes[0].set_xlabel(r"$\mu$")
+    axes[0].set_xlabel(r"friction coefficient $\mu$")
     axes[0].set_ylabel(r"$\delta$ solved at each $\mu$ alone (dashed: global fit)", fontsize=8)
     axes[0].legend(fontsize=5)
     axes[1].set_xscale("log")
     axes[1].set_yscale("log")
-    axes[1].set_xlabel(r"$\mu$")
+    axes[1].set_xlabel(r"friction coefficient $\mu$")
     axes[1].set_ylabel(r"$\chi^2$ contribution of each $\mu$ (legend: total/dof)", fontsize=8)
     axes[1].legend(fontsize=5)
-    axes[2].set_xlabel(r"$\mu$")
+    axes[2].set_xlabel(r"friction coefficient $\mu$")
     axes[2].set_ylabel("packings left out of the fit", fontsize=8)
     axes[2].legend(fontsize=5)
     return save(fig, path)
@@ -400,6 +470,6 @@ def fit_rows(store, fit_names, path):
         ax.legend(fontsize=4)
     for ax in axes.flat[k:]:
         ax.set_visible(False)
-    fig.supxlabel("m")
+    fig.supxlabel("saddle order m")
     fig.supylabel("P_m: measured (bars), fits (lines)")
     return save(fig, path)

@@ -55,10 +55,29 @@ def cundall_strack_m1(store, n: int) -> list[PackingRow]:
     return out
 
 
+# one colour each for up to 10 lines, then the same colours dashed, dotted, ...
+LINE_STYLES = ("-", "--", ":", "-.")
+
+
+def line_style(k: int) -> dict:
+    """Colour and line style of the k-th of many lines: no two of the first 40 alike."""
+    return {"color": f"C{k % 10}", "ls": LINE_STYLES[(k // 10) % len(LINE_STYLES)]}
+
+
+def _same_curve(a, b, tol: float = 1e-7) -> bool:
+    """Two branches drawn as one curve (symmetric breaks often trace the same path)."""
+    (xa, ya), (xb, yb) = a, b
+    return (abs(min(xa) - min(xb)) <= tol and abs(max(xa) - max(xb)) <= tol
+            and abs(min(ya) - min(yb)) <= tol * max(1.0, abs(min(ya))) and abs(max(ya) - max(yb)) <= tol * max(1.0, abs(max(ya))))
+
+
 def fig1b_lines(store, experiment, cfg, path):
     """Fig. 1b: m = 1 branches (lines) of one parent in the q2-phi_J plane,
-    with the Cundall-Strack m = 1 packings of the same N on top."""
-    fig, ax = figure()
+    with the Cundall-Strack m = 1 packings of the same N on top.  Every branch
+    has its own colour or line style; a branch on the same curve as an earlier
+    one is drawn dashed over it (and says so); short branches near the parent
+    are shown again in a close-up inset (the paper's Fig. 1b is a close-up)."""
+    fig, ax = figure(6.0, 5.6)
     pid = showcase_parent(store, experiment.id)
     if pid is None:
         ax.text(0.5, 0.5, "no m = 1 branches stored", ha="center", transform=ax.transAxes)
@@ -66,21 +85,34 @@ def fig1b_lines(store, experiment, cfg, path):
     parent = _packing(store, pid)
     phis, q2s = [parent.phi], [parent.q2]
     lines = [br for br in _branches(store, experiment.id, 1) if br.parent_packing_id == pid]
-    colours = plt.get_cmap("tab20")(np.linspace(0.0, 1.0, max(len(lines), 1), endpoint=False))
-    starred = False
-    for k, b in enumerate(lines):
+    curves = []
+    for b in lines:
         pts = sorted(_points(store, b.id), key=lambda t: t[0].arclength[0])
-        x = [p.phi for _, p in pts]
-        y = [p.q2 for _, p in pts]
+        curves.append(([p.phi for _, p in pts], [p.q2 for _, p in pts],
+                       [p for bp, p in pts if bp.mu_min == 0.0]))
+    inset = _close_up(ax, curves, parent)
+    # shorter branches on top: a long one passing close by must not hide them
+    spans = [max(x) - min(x) + max(y) - min(y) for x, y, _ in curves]
+    order = {k: r for r, k in enumerate(sorted(range(len(curves)), key=lambda k: -spans[k]))}
+    starred = False
+    for k, (b, (x, y, zeros)) in enumerate(zip(lines, curves)):
         phis += x
         q2s += y
-        ax.plot(x, y, "-", lw=1.2, color=colours[k], label=f"break {b.broken[0][:2]}")
-        zeros = [p for bp, p in pts if bp.mu_min == 0.0]
-        if zeros:
-            ax.plot([p.phi for p in zeros], [p.q2 for p in zeros], "*", ms=7, color=colours[k], mec="k", mew=0.4,
-                    label=None if starred else r"$\mu_{\min} = 0$ (extremum of $L$)")
-            starred = True
-    ax.plot([parent.phi], [parent.q2], "o", ms=12, mfc="none", mec="k", label="m = 0 parent")
+        twin = next((lines[j] for j in range(k) if _same_curve((x, y), curves[j][:2])), None)
+        style = line_style(k)
+        if twin is not None:
+            style["ls"] = (0, (4, 3))
+        label = f"break {b.broken[0][:2]}" + (f" (on {twin.broken[0][:2]})" if twin is not None else "")
+        for a in (ax, inset) if inset is not None else (ax,):
+            a.plot(x, y, lw=1.6 if twin is not None else 1.2, label=label if a is ax else None,
+                   zorder=2 + 0.01 * order[k], **style)
+            if zeros:
+                a.plot([p.phi for p in zeros], [p.q2 for p in zeros], "*", ms=8, color=style["color"], mec="k",
+                       mew=0.4, zorder=5,
+                       label=None if (starred or a is not ax) else r"$\mu_{\min} = 0$ (extremum of $L$)")
+        starred = starred or bool(zeros)
+    for a in (ax, inset) if inset is not None else (ax,):
+        a.plot([parent.phi], [parent.q2], "o", ms=12, mfc="none", mec="k", label="m = 0 parent" if a is ax else None)
     cs = cundall_strack_m1(store, parent.n)
     if cs:
         pad_x = 0.1 * (max(phis) - min(phis)) + 1e-4
@@ -90,11 +122,34 @@ def fig1b_lines(store, experiment, cfg, path):
         for mu in sorted({r.mu for r in near}):
             sel = [r for r in near if r.mu == mu]
             ax.plot([r.phi for r in sel], [r.q2 for r in sel], "^", ms=4, mfc="none", label=f"CS m = 1, mu = {mu:g}")
-    ax.set_xlabel(r"$\phi_J^m$")
-    ax.set_ylabel(r"$q_2$")
+    ax.set_xlabel(r"packing fraction at jamming onset $\phi_J^m$")
+    ax.set_ylabel(r"$q_2$ of the distance matrix")
     ax.set_title(f"{experiment.name}: m = 1 branches of packing {pid} (N = {parent.n})", fontsize=9)
-    ax.legend(fontsize=6, ncol=2, loc="best")
+    ax.legend(fontsize=6, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.12), frameon=False)
     return save(fig, path)
+
+
+def _close_up(ax, curves, parent):
+    """An inset around the parent when most branches are short beside the longest
+    (they would be lost in its scale); None when all fit one scale."""
+    span = [max(max(x) - min(x), 1e-12) for x, _, _ in curves]
+    if not curves or max(span) <= 0:
+        return None
+    short = [c for c, w in zip(curves, span) if w < 0.35 * max(span)]
+    if len(short) < 2:
+        return None
+    x0 = min(min(c[0]) for c in short)
+    x1 = max(max(c[0]) for c in short)
+    y0 = min(min(c[1]) for c in short)
+    y1 = max(max(c[1]) for c in short)
+    px, py = 0.08 * (x1 - x0) + 1e-6, 0.08 * (y1 - y0) + 1e-6
+    inset = ax.inset_axes([0.55, 0.07, 0.43, 0.42])
+    inset.set_xlim(x0 - px, x1 + px)
+    inset.set_ylim(y0 - py, y1 + py)
+    inset.tick_params(labelsize=6)
+    inset.set_title("close-up near the parent", fontsize=6, pad=2)
+    ax.indicate_inset_zoom(inset, edgecolor="0.5")
+    return inset
 
 
 def fig2c_contour(store, experiment, cfg, path):
@@ -160,8 +215,8 @@ def fig3_volumes(store, experiment, cfg, path):
         if meas == "configuration":
             k = 0
             ax.loglog(mu, v[k] * mu / mu[k], "--", color="0.4", lw=0.8)
-    ax.set_xlabel(r"$\mu$")
-    ax.set_ylabel(r"$V_m(\mu)^{1/m}$")
+    ax.set_xlabel(r"friction coefficient $\mu$")
+    ax.set_ylabel(r"$V_m(\mu)^{1/m}$: volume of order-m saddles with $\mu_{\min} \leq \mu$", fontsize=8)
     ax.set_title(f"{experiment.name}: genuine branches; dashed lines have slope 1", fontsize=9)
     ax.legend(fontsize=7, title="configuration space unless named", title_fontsize=7)
     return save(fig, path)
