@@ -80,16 +80,55 @@ def load(path, registry: Registry | None = None) -> ExperimentConfig:
     return load_config(path, experiment_kinds(registry), registry)
 
 
+class _CompileClock:
+    """Seconds this process has spent in numba compilation (cache loads included),
+    from numba's ``numba:compile`` events, outermost events only."""
+
+    def __init__(self):
+        self.total, self._depth, self._start = 0.0, 0, 0.0
+
+    def on_start(self, _event):
+        if self._depth == 0:
+            self._start = time.perf_counter()
+        self._depth += 1
+
+    def on_end(self, _event):
+        self._depth -= 1
+        if self._depth == 0:
+            self.total += time.perf_counter() - self._start
+
+
+_COMPILE_CLOCK: _CompileClock | None = None
+
+
+def compile_clock() -> _CompileClock:
+    global _COMPILE_CLOCK
+    if _COMPILE_CLOCK is None:
+        from numba.core import event
+
+        clock = _CompileClock()
+        listener = type("CompileListener", (event.Listener,), {"on_start": lambda self, e: clock.on_start(e),
+                                                                "on_end": lambda self, e: clock.on_end(e)})()
+        event.register("numba:compile", listener)
+        _COMPILE_CLOCK = clock
+    return _COMPILE_CLOCK
+
+
 def execute_unit(kind_name: str, cfg_json: str, unit: Unit):
-    """Worker entry point (picklable): rebuild the config, run one unit."""
+    """Worker entry point (picklable): rebuild the config, run one unit. Returns
+    (result, seconds of computation, seconds of numba compilation within them):
+    the first unit of a process compiles (or loads the cache), and a trade-off
+    must not bill that to whichever setting happens to run first."""
     import json
 
     reg = default_registry()
     kinds = experiment_kinds(reg)
     cfg = parse_config(json.loads(cfg_json), "<worker>", kinds, reg)
-    t0 = time.perf_counter()
+    clock = compile_clock()
+    c0, t0 = clock.total, time.perf_counter()
     result = kinds[kind_name].execute(cfg, unit, reg)
-    return result, time.perf_counter() - t0
+    wall, compiled = time.perf_counter() - t0, clock.total - c0
+    return result, wall - compiled, compiled
 
 
 POLL_SECONDS = 1.0
@@ -144,10 +183,10 @@ def run_experiment(cfg: ExperimentConfig, store: Store, executor=None, progress:
                             dispatched.append(u)
                             yield u
 
-                for result, seconds in executor.map(execute_unit, cfg.kind, cfg_json, claims()):
+                for result, seconds, compiled in executor.map(execute_unit, cfg.kind, cfg_json, claims()):
                     unit = dispatched.popleft()
                     store.complete_unit(claimed.pop(unit.key), seconds,
-                                        lambda s, row: kind.persist(s, exp, row, result))
+                                        lambda s, row: kind.persist(s, exp, row, result), compiled)
                     _advance(bar, len(store.done_units(exp.id)))
                 # what is left is claimed by other processes: wait for them, and take
                 # over the claims of any that die

@@ -131,7 +131,8 @@ class WorkUnit(Base):
     key: Mapped[str] = mapped_column(Text)
     seed: Mapped[int] = mapped_column(BigInteger)          # unit seeds are 63-bit
     status: Mapped[str] = mapped_column(String(20))        # claimed | done
-    seconds: Mapped[float | None] = mapped_column(Float, nullable=True)
+    seconds: Mapped[float | None] = mapped_column(Float, nullable=True)      # computing, compilation excluded
+    compile_seconds: Mapped[float | None] = mapped_column(Float, nullable=True)  # numba compilation/cache loads
     host: Mapped[str] = mapped_column(String(300))
     finished: Mapped[str | None] = mapped_column(String(40), nullable=True)
     # the process that claimed the unit ("host:pid") and its last sign of life (epoch s)
@@ -373,6 +374,9 @@ class Store:
         """One unit of work: everything or nothing."""
         self.ensure_schema()
         with self.sessions() as session, session.begin():
+            # BEGIN IMMEDIATE on SQLite (see _sqlite_transactions); plain reads elsewhere
+            # stay deferred, so they never wait for a writer, this one included
+            session.connection(execution_options={"families_write": True})
             yield session
 
     # -- experiments -----------------------------------------------------
@@ -472,7 +476,7 @@ class Store:
             row.owner, row.heartbeat, row.host = me, time.time(), host()
             return row.id
 
-    def complete_unit(self, unit_id: int, seconds: float, persist) -> bool:
+    def complete_unit(self, unit_id: int, seconds: float, persist, compile_seconds: float | None = None) -> bool:
         """Mark a claimed unit done and add its rows (``persist(session, unit_row)``)
         in one transaction; False (and nothing written) if the claim was lost."""
         with self.transaction() as s:
@@ -480,6 +484,7 @@ class Store:
             if row is None or row.status != "claimed" or row.owner != owner_id():
                 return False
             row.status, row.seconds, row.finished, row.heartbeat = "done", seconds, utcnow(), None
+            row.compile_seconds = compile_seconds
             s.flush()
             persist(s, row)
             return True
@@ -644,9 +649,10 @@ def _decode_dict(b: bytes | None) -> dict | None:
 
 def _sqlite_transactions(engine: Engine, write: bool) -> None:
     """SQLite: foreign keys and WAL on every connection, and transactions begun
-    by us rather than by the driver, IMMEDIATE for a writing store so that
-    concurrent writers queue on the lock instead of failing on an upgrade
-    (SQLAlchemy's recipe for pysqlite)."""
+    by us rather than by the driver: :meth:`Store.transaction` begins IMMEDIATE,
+    so concurrent writers queue on the lock instead of failing on an upgrade
+    (SQLAlchemy's recipe for pysqlite); reads begin deferred and, in WAL mode,
+    never wait for a writer."""
 
     @event.listens_for(engine, "connect")
     def _connect(dbapi_conn, _record):
@@ -659,7 +665,7 @@ def _sqlite_transactions(engine: Engine, write: bool) -> None:
 
     @event.listens_for(engine, "begin")
     def _begin(conn):
-        immediate = write and not conn.get_execution_options().get("families_read_only")
+        immediate = write and conn.get_execution_options().get("families_write", False)
         conn.exec_driver_sql("BEGIN IMMEDIATE" if immediate else "BEGIN")
 
 
@@ -743,13 +749,13 @@ def _pid_alive(pid: int) -> bool:
 
 
 def claim_is_stale(owner: str | None, heartbeat: float | None) -> bool:
-    """A claim is stale when its process is known dead (same host, pid gone) or
-    has not refreshed it for ``LEASE_SECONDS`` (any host)."""
+    """A claim is stale when its process is dead: on this host, when its pid is
+    gone; from another host, when it has not refreshed it for ``LEASE_SECONDS``."""
     if not owner:
         return True
     h, _, pid = owner.rpartition(":")
-    if h == host() and pid.isdigit() and not _pid_alive(int(pid)):
-        return True
+    if h == host() and pid.isdigit():
+        return not _pid_alive(int(pid))
     return heartbeat is None or time.time() - heartbeat > LEASE_SECONDS
 
 
