@@ -31,6 +31,7 @@ base:
       kind: stability
       packings: {experiment: cs, limit: 6}
       estimators: [lp]
+share: false        # the identical setting must really run again (determinism)
 settings:
   - label: reference
     set: [cs.minimizer.params.ftol=1.0e-7]
@@ -116,3 +117,23 @@ def test_the_benchmarks_rows_are_queryable_as_json(tradeoff, capsys):
                  "WHERE subject = 'cs.packings.same_m'", "--format", "json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert len(out) == 3
+
+
+def test_stages_a_setting_leaves_alone_are_shared_with_the_reference():
+    """A setting that changes only the stability stage reuses the reference's
+    packings (one run of the jamming stage); one that changes the jamming stage
+    reruns both, since the stability stage reads it."""
+    import yaml
+
+    from framework.kinds.tradeoff import TradeoffSetting, setting_stages
+
+    base = yaml.safe_load(PIPELINE)["base"]
+    settings = [TradeoffSetting(label="ref"), TradeoffSetting(label="mc", set=["mm.estimators=[monte_carlo]"]),
+                TradeoffSetting(label="loose", set=["cs.minimizer.params.ftol=1e-3"])]
+    names = [{orig: st["name"] for orig, st in setting_stages("tt", base, settings, k)} for k in range(3)]
+    assert names[1] == {"cs": "tt.s0.cs", "mm": "tt.s1.mm"}
+    assert names[2] == {"cs": "tt.s2.cs", "mm": "tt.s2.mm"}
+    reads = dict(setting_stages("tt", base, settings, 1))["mm"]["packings"]["experiment"]
+    assert reads == "tt.s0.cs"
+    unshared = [st["name"] for _, st in setting_stages("tt", base, settings, 1, share=False)]
+    assert unshared == ["tt.s1.cs", "tt.s1.mm"]

@@ -186,20 +186,43 @@ def _rename(x, names: dict):
     return x
 
 
-def setting_stages(name: str, base: dict, setting: TradeoffSetting, k: int, registry=None,
-                   source: str = "settings") -> list[tuple[str, dict]]:
-    """(original stage name, config mapping) of setting ``k``: the base with the
-    setting's overrides, each experiment renamed ``NAME.sK.STAGE`` and every
-    reference to a renamed stage (an exact string, e.g. ``packings.experiment``)
-    renamed alike; figures left to the trade-off itself."""
+def _overridden(base: dict, setting: TradeoffSetting, k: int, registry, source: str) -> list[dict]:
     from framework.config import apply_overrides
     from framework.experiments import experiment_kinds
 
-    kinds = experiment_kinds(registry)
-    data = apply_overrides(base, [_stage_path(base, i) for i in setting.set], f"{source}.{k}.set", None, kinds) \
-        if setting.set else base
-    stages = data["stages"] if data.get("kind") == "pipeline" else [data]
-    names = {st.get("name"): f"{name}.s{k}.{st.get('name')}" for st in stages if isinstance(st, dict)}
+    data = apply_overrides(base, [_stage_path(base, i) for i in setting.set], f"{source}.{k}.set", None,
+                           experiment_kinds(registry)) if setting.set else base
+    return data["stages"] if data.get("kind") == "pipeline" else [data]
+
+
+def _refers(x, names: set) -> set:
+    if isinstance(x, str):
+        return {x} & names
+    if isinstance(x, dict):
+        return set().union(*(_refers(v, names) for k, v in x.items() if k != "name")) if x else set()
+    if isinstance(x, list):
+        return set().union(*(_refers(v, names) for v in x)) if x else set()
+    return set()
+
+
+def setting_stages(name: str, base: dict, settings: list[TradeoffSetting], k: int, registry=None,
+                   share: bool = True, source: str = "settings") -> list[tuple[str, dict]]:
+    """(original stage name, config mapping) of setting ``k``: the base with the
+    setting's overrides, each experiment renamed ``NAME.sK.STAGE`` and every
+    reference to a renamed stage (an exact string, e.g. ``packings.experiment``)
+    renamed alike; figures left to the trade-off itself. With ``share``, a stage
+    that is the same as in the reference setting (same config, and every stage
+    it reads shared too) is the reference's experiment, run once."""
+    stages = _overridden(base, settings[k], k, registry, source)
+    ref = _overridden(base, settings[0], 0, registry, source) if k and share else None
+    originals = {st.get("name") for st in stages if isinstance(st, dict)}
+    names, shared = {}, set()
+    for j, st in enumerate(stages):
+        orig = st.get("name")
+        same = ref is not None and j < len(ref) and ref[j] == st and _refers(st, originals) <= shared
+        if same:
+            shared.add(orig)
+        names[orig] = f"{name}.s{0 if same else k}.{orig}"
     return [(st["name"], {**_rename(st, names), "figures": []}) for st in stages]
 
 
@@ -211,6 +234,8 @@ class TradeoffConfig(ExperimentConfig):
                                                    "compared one by one), inline or a YAML path")
     settings: list[TradeoffSetting] = Field(min_length=2, max_length=LIST_MAX,
                                             description="the first is the reference (the most accurate)")
+    share: bool = Field(True, description="a stage left as in the reference setting (and reading only such "
+                                          "stages) is run once and shared")
     compare: list[str] = Field(default_factory=list, max_length=LIST_MAX,
                                description="subjects for the figure and summary, e.g. 'cs.z', 'cs.packings.phi_J' "
                                            "(default: every observable the stages share)")
@@ -230,9 +255,9 @@ class TradeoffConfig(ExperimentConfig):
         registry = (info.context or {}).get("registry")
         kinds = experiment_kinds(registry)
         problems = []
-        for k, setting in enumerate(self.settings):
+        for k in range(len(self.settings)):
             try:
-                for _, st in setting_stages(self.name, self.base, setting, k, registry):
+                for _, st in setting_stages(self.name, self.base, self.settings, k, registry, self.share):
                     parse_config(st, f"settings.{k}", kinds, registry)
             except ConfigError as exc:
                 problems += [(join_path(f"settings.{k}", path), f"{msg} (base with this setting)")
@@ -324,10 +349,12 @@ class Tradeoff(ExperimentKind):
         from framework.experiments import experiment_kinds
 
         kinds = experiment_kinds(registry)
-        out = []
-        for k, setting in enumerate(cfg.settings):
-            out += [parse_config(st, f"{cfg.name}.settings.{k}", kinds, registry)
-                    for _, st in setting_stages(cfg.name, cfg.base, setting, k, registry)]
+        out, seen = [], set()
+        for k in range(len(cfg.settings)):
+            for _, st in setting_stages(cfg.name, cfg.base, cfg.settings, k, registry, cfg.share):
+                if st["name"] not in seen:          # a shared stage runs once
+                    seen.add(st["name"])
+                    out.append(parse_config(st, f"{cfg.name}.settings.{k}", kinds, registry))
         return out
 
     def units(self, cfg, store):
@@ -344,7 +371,7 @@ class Tradeoff(ExperimentKind):
 
         from framework.store import VolumeRow, WorkUnit
 
-        plan = [setting_stages(cfg.name, cfg.base, st, k) for k, st in enumerate(cfg.settings)]
+        plan = [setting_stages(cfg.name, cfg.base, cfg.settings, k, share=cfg.share) for k in range(len(cfg.settings))]
         exps = [{orig: store.find_experiment(st["name"]) for orig, st in stages} for stages in plan]
         phi_tol = {orig: (st.get("grouping") or {}).get("phi_tol", 1e-6) for orig, st in plan[0]}
         summary = {"settings": []}
