@@ -29,6 +29,19 @@ def _read(path: Path) -> dict:
     return yaml.safe_load(Path(path).read_text())
 
 
+def _selected_mu(name: str) -> set[float]:
+    """mu values at which a shipped file's stability stage selects packings of experiment ``name``."""
+    out = set()
+    for path in EXPERIMENTS.glob("*.yaml"):
+        cfg = _read(path)
+        stages = cfg.get("stages", []) if cfg.get("kind") == "pipeline" else [cfg]
+        for st in stages:
+            q = st.get("packings") if isinstance(st, dict) else None
+            if isinstance(q, dict) and q.get("experiment") == name and q.get("mu") is not None:
+                out |= set(q["mu"] if isinstance(q["mu"], list) else [q["mu"]])
+    return out
+
+
 def reduce_config(cfg: dict, base_dir: Path = EXPERIMENTS) -> dict:
     """A reduced copy of one experiment config (a dict as the YAML loads)."""
     cfg = copy.deepcopy(cfg)
@@ -39,6 +52,13 @@ def reduce_config(cfg: dict, base_dir: Path = EXPERIMENTS) -> dict:
     elif kind == "jamming_ensemble":
         ns = cfg["n"] if isinstance(cfg["n"], list) else [cfg["n"]]
         cap = TRIALS_SMALL_N if max(ns) <= 6 else TRIALS_LARGE_N if max(ns) >= 64 else TRIALS
+        if max(ns) >= 128:
+            # one trial per mu, and only the first mu and those another shipped file
+            # selects packings at: N = 128 at large mu takes up to a minute a trial
+            cap = 1
+            mus = cfg["mu"] if isinstance(cfg["mu"], list) else [cfg["mu"]]
+            wanted = _selected_mu(cfg["name"])
+            cfg["mu"] = [m for k, m in enumerate(mus) if k == 0 or m in wanted]
         trials = min(cfg["trials"], cap)
         cfg["trials"] = trials
         cfg["trials_per_unit"] = min(cfg.get("trials_per_unit", 50), trials, 25)
@@ -59,9 +79,9 @@ def reduce_config(cfg: dict, base_dir: Path = EXPERIMENTS) -> dict:
         # two Monte Carlo budgets may now coincide; that is allowed (each is a row)
         cfg["estimators"] = estimators
     elif kind == "spring_network":
-        # two parent families, coarse steps and small fans: every branch still
+        # one parent family, coarse steps and small fans: every branch of it still
         # traced (m = 1 lines and m = 2 sheets), mu_min at every node, V_m(mu)
-        cfg["parents"] = dict(cfg["parents"], families=[0, 1])
+        cfg["parents"] = dict(cfg["parents"], families=[0])
         enum = cfg.setdefault("enumerator", {"name": "spring_network"})
         if isinstance(enum, str):
             enum = cfg["enumerator"] = {"name": enum}

@@ -16,7 +16,8 @@ import framework
 from framework.store import (BranchPointRow, BranchRow, Experiment, MuMinRow, Observable, PackingRow, Store,
                              StoreError, VolumeRow, WorkUnit, decode_array, encode_array, parameters_key,
                              row_packing)
-from reduced_configs import REPO, quickstart_database
+from reduced_configs import REPO, quickstart_database, run_config
+from tests.backends import any_db, pg_db  # noqa: F401  (fixtures: SQLite, and PostgreSQL when a server is given)
 
 pd = pytest.importorskip("pandas")
 
@@ -185,10 +186,11 @@ def test_empty_tables_keep_their_columns(db):
 
 # -- spring-network tables and non-finite numbers, from rows written by hand ------
 @pytest.fixture
-def handmade(db_url):
+def handmade(any_db):
     """One experiment with every spring-network table filled by hand, an infinite
-    and a failed (NaN) mu_min: what the API reads back, cell by cell."""
-    store = Store(db_url)
+    and a failed (NaN) mu_min: what the API reads back, cell by cell, on
+    SQLite and on PostgreSQL."""
+    store = Store(any_db)
     blob = encode_array(np.zeros(2))
     with store.transaction() as s:
         e = Experiment(name="hand", kind="spring_network", config={"parents": {"experiment": "x"}},
@@ -217,7 +219,7 @@ def handmade(db_url):
         s.add(VolumeRow(experiment_id=e.id, m=1, mu=0.01, measure="configuration", volume=0.25, n_branches=1))
         s.add(Observable(experiment_id=e.id, observable="branches", parameters=parameters_key(m=1, mu=math.inf),
                          value=3.0, error=0.0, count=1))
-    return framework.open(db_url)["hand"]
+    return framework.open(any_db)["hand"]
 
 
 def test_spring_network_tables_and_non_finite_values(handmade):
@@ -238,6 +240,31 @@ def test_spring_network_tables_and_non_finite_values(handmade):
     assert packings["meta"].iloc[0] == {"lambda": [1.0]}
     assert e.observables()["mu"].iloc[0] == math.inf
     assert e.summary == {"note": [1, 2.5]} and e.stages == []
+
+
+def test_the_same_frames_on_sqlite_and_postgresql(pg_db, tmp_path):
+    """One small frictional run stored on each backend: the API gives the same
+    DataFrames, JSON columns decoded the same way."""
+    cfg = {"name": "both", "kind": "jamming_ensemble", "seed": 5, "n": 6, "mu": [0.0, 0.1], "trials": 6,
+           "trials_per_unit": 3, "contact_law": "cundall_strack"}
+    lite = f"sqlite:///{tmp_path / 'lite.db'}"
+    run_config(cfg, lite)
+    run_config(cfg, pg_db)
+    a, b = framework.open(lite)["both"], framework.open(pg_db)["both"]
+    assert a.config == b.config and a.summary == b.summary
+    pa, pb = a.packings(arrays=True), b.packings(arrays=True)
+    assert list(pa.columns) == list(pb.columns)
+    for col in pa.columns:
+        for x, y in zip(pa[col], pb[col]):
+            if isinstance(x, np.ndarray):
+                assert np.array_equal(x, y), col
+            elif isinstance(x, dict) and x and isinstance(next(iter(x.values())), np.ndarray):
+                assert x.keys() == y.keys() and all(np.array_equal(x[k], y[k]) for k in x), col
+            else:
+                assert x == y or (x != x and y != y), col
+    oa, ob = a.observables(), b.observables()
+    assert list(oa["parameters"]) == list(ob["parameters"]) and np.allclose(oa["value"], ob["value"], equal_nan=True)
+    assert a.units()["seed"].tolist() == b.units()["seed"].tolist()
 
 
 # -- the tutorial ----------------------------------------------------------------
