@@ -91,14 +91,14 @@ def _open_store(url: str) -> Store:
     return Store(url)
 
 
-def open(url: str | None = None) -> "Database":  # noqa: A001 - framework.open, like io.open
+def open(url: str | os.PathLike | None = None) -> "Database":  # noqa: A001 - framework.open, like io.open
     """Open a result database for reading.
 
     ``url`` is an SQLAlchemy URL (``sqlite:///families.db``,
     ``postgresql://user@host/db``) or the path of an SQLite file; without
     one, ``$FAMILIES_DB`` or ``sqlite:///families.db``.  A database that
     does not exist raises :class:`~framework.store.StoreError`."""
-    url = url or os.environ.get("FAMILIES_DB") or DEFAULT_DB
+    url = os.fspath(url) if url else os.environ.get("FAMILIES_DB") or DEFAULT_DB
     if "://" not in url:                  # a plain file path
         url = f"sqlite:///{url}"
     return Database(_open_store(url))

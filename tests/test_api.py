@@ -8,6 +8,7 @@ import math
 import re
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -50,7 +51,7 @@ def test_a_missing_database_is_an_error_and_is_not_created(tmp_path):
 
 def test_open_takes_a_path_or_families_db(qs_url, monkeypatch):
     path = qs_url.removeprefix("sqlite:///")
-    assert "quickstart" in framework.open(path)
+    assert "quickstart" in framework.open(path) and "quickstart" in framework.open(Path(path))
     monkeypatch.setenv("FAMILIES_DB", qs_url)
     assert framework.open().url == qs_url
 
