@@ -102,15 +102,30 @@ def tradeoff(store, experiment, cfg, path):
         # an error of exactly zero (the reference, or a setting that reproduced it
         # bit for bit) is drawn as a down-triangle on the floor of the axis
         ax.scatter([r.seconds], [floor if exact else r.error], marker="v" if exact else "o", color=f"C{k % 10}",
-                   label=labels[k] + (" (error 0)" if exact else ""))
+                   label=labels[k] + (" (error 0, drawn at the floor)" if exact else ""))
     ax.set_xscale("log")
     ax.set_yscale("log")
+    ax.xaxis.set_minor_formatter(_two_five_formatter())   # 2x10^-2, 3x10^-2 ... ran into each other
     what, per, over = _tradeoff_quantity({r.subject for r in rows})
     ax.set_xlabel(f"seconds per {per}")
     ax.set_ylabel(f"mean {what}\n(against the reference setting, {over})", fontsize=9)
     ax.set_title(f"{experiment.name}: speed and accuracy", fontsize=10)
     ax.legend(fontsize=7)
     return save(fig, path)
+
+
+def _two_five_label(x, _pos=None) -> str:
+    """Minor log-tick labels at 2 and 5 times a power of ten only."""
+    if x <= 0:
+        return ""
+    mantissa = x / 10 ** np.floor(np.log10(x))
+    return f"{x:g}" if np.isclose(mantissa, 2) or np.isclose(mantissa, 5) else ""
+
+
+def _two_five_formatter():
+    from matplotlib.ticker import FuncFormatter
+
+    return FuncFormatter(_two_five_label)
 
 
 def _tradeoff_quantity(subjects: set[str]) -> tuple[str, str, str]:
@@ -184,8 +199,10 @@ def ensemble_pm(store, experiment, cfg, path, n: int | None = None):
             pts = sorted((p["mu"], v, e) for p, v, e in pts)
             mu, pm, e = (np.array(x, dtype=float) for x in zip(*pts))
             ok = _log_mu(mu)
-            colour = _m_color(m, width) if m >= 0 else "0.45"
-            ax.errorbar(mu[ok], pm[ok], yerr=e[ok], fmt=PM_MARKERS[m % len(PM_MARKERS)] if m >= 0 else "x",
+            # hyperstatic orders in greys, each its own symbol
+            colour = _m_color(m, width) if m >= 0 else str(min(0.25 + 0.2 * (-m - 1), 0.75))
+            marker = PM_MARKERS[m % len(PM_MARKERS)] if m >= 0 else "x+*.|_"[min(-m - 1, 5)]
+            ax.errorbar(mu[ok], pm[ok], yerr=e[ok], fmt=marker,
                         ms=3.5, mfc="none", mew=0.9, elinewidth=0.7, color=colour,
                         label=f"m = {m}" + (" (hyperstatic)" if m < 0 else ""))
         ax.set_xscale("log")

@@ -139,3 +139,8 @@ def test_m_colour_bar_names_every_order():
     import matplotlib.pyplot as plt
 
     plt.close(fig)
+
+
+def test_trade_off_minor_ticks_label_only_two_and_five():
+    assert [plotting._two_five_label(x) for x in (0.02, 0.03, 0.05, 0.07, 2.0, 5e-4)] == \
+        ["0.02", "", "0.05", "", "2", "0.0005"]
