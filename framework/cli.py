@@ -137,7 +137,8 @@ def _parser() -> argparse.ArgumentParser:
     ex.add_argument("--n", type=int, help="only packings of N disks (with --family or --all)")
     ex.add_argument("--mu", type=float, help="only packings at this mu (with --family or --all)")
     ex.add_argument("--distinct", action="store_true",
-                    help="one packing per (N, mu, family), the first stored (with --family or --all)")
+                    help="one packing per (N, mu, family), the first stored; unjammed ones (no family) "
+                         "left out (with --family or --all)")
     ex.add_argument("--format", choices=["json", "xyz", "gsd"], default="json",
                     help="json: an object (--packing) or a list; xyz and gsd: one frame per packing")
     ex.add_argument("-o", "--output", help="output file (default: stdout; gsd needs one)")

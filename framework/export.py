@@ -162,7 +162,8 @@ def select_rows(store, experiment, packing: int | None = None, family: int | Non
                 mu: float | None = None, distinct: bool = False) -> list:
     """Packing rows of ``experiment`` by id: one (``packing``), a family label
     (``family``; labels count within each (N, mu)), or all; ``n`` and ``mu``
-    narrow the choice, ``distinct`` keeps the first row of each (N, mu, family)."""
+    narrow the choice, ``distinct`` keeps the first row of each (N, mu, family)
+    (packings without a label, those not jammed, are left out)."""
     where = {}
     if n is not None:
         where["n"] = n
@@ -175,7 +176,7 @@ def select_rows(store, experiment, packing: int | None = None, family: int | Non
         seen, kept = set(), []
         for r in rows:
             key = (r.n, r.mu, r.family)
-            if r.family is None or key not in seen:
+            if r.family is not None and key not in seen:
                 seen.add(key)
                 kept.append(r)
         rows = kept
