@@ -62,6 +62,12 @@ def reduce_config(cfg: dict, base_dir: Path = EXPERIMENTS) -> dict:
         trials = min(cfg["trials"], cap)
         cfg["trials"] = trials
         cfg["trials_per_unit"] = min(cfg.get("trials_per_unit", 50), trials, 25)
+    elif kind == "tradeoff":
+        # the base experiment reduced; the reference, the default and one more setting
+        base = cfg["base"]
+        cfg["base"] = reduce_config(_read(base_dir / base) if isinstance(base, str) else base, base_dir)
+        keep = [k for k, st in enumerate(cfg["settings"]) if k < 2 or st.get("default")]
+        cfg["settings"] = [cfg["settings"][k] for k in keep]
     elif kind == "jamming_tradeoff":
         cfg["base"] = dict(cfg["base"], trials=min(cfg["base"]["trials"], 2), trials_per_unit=2)
     elif kind == "stability":
