@@ -1,4 +1,5 @@
-"""Tests of the StabilityEstimator plugins lp, socp and monte_carlo.
+"""Tests of the StabilityEstimator plugins lp, socp and monte_carlo (monte_carlo's own
+tests are in tests/test_monte_carlo.py).
 
 Tolerances: lp is exact to rtol 1e-9 plus the HiGHS feasibility tolerance
 (1e-10 on forces of mean 1), so closed forms are checked to 1e-8; balance
@@ -180,99 +181,6 @@ def test_invariance_under_relabelling_translation_rotation(onset30):
     # 1e-7 relative: rtol 1e-9 plus LP tolerance under reordered rows
     assert np.allclose(values, values[0], rtol=1e-7, atol=1e-10)
     assert values[0] > 0
-
-
-def test_monte_carlo_never_below_lp(networks30):
-    # monte_carlo's answer is the ratio of forces it found: above the optimum up to
-    # round-off of a balanced set (1e-12 relative)
-    for net in networks30.values():
-        exact = LP().mu_min(net).mu_min
-        r = MC({"n_moves": 3000, "seed": 1}).mu_min(net)
-        assert checked(r, net, tol=1e-10) >= exact * (1 - 1e-9) - 1e-12
-
-
-# measured relative errors (mu_mc - mu_lp) / mu_lp at 4 restarts x 25000 moves, seed 0
-# (benchmarks/tradeoff_mu_min.py): m = 1: 0.984, m = 2: 0.366, m = 4: 0.0223 (m = 2 starts
-# from forces with f_n < 0, where the feasibility-phase targeted moves change the random
-# path: 0.214 without them); the bounds are those numbers rounded up, so a regression of
-# the search fails the test
-MC_BOUND = {1: 1.0, 2: 0.4, 4: 0.03}
-
-
-@pytest.mark.parametrize("m", [1, 2, 4])
-def test_monte_carlo_error_at_the_largest_budget(networks30, m):
-    net = networks30[m]
-    exact = LP().mu_min(net).mu_min
-    r = MC({"n_moves": 25000, "restarts": 4}).mu_min(net)
-    mu = checked(r, net, tol=1e-10)
-    assert mu >= exact * (1 - 1e-9) - 1e-12          # a certificate: never below lp
-    assert (mu - exact) / exact <= MC_BOUND[m]
-
-
-def test_monte_carlo_unloading_moves_reach_the_optimum(networks30):
-    # m = 4: the optimum leaves 9 contacts unloaded (two of them a pair whose ratio is
-    # fixed by geometry); unloading moves reach lp to 1e-6 relative (measured 8.0e-7),
-    # without them (unload_below = 0) the search stops at +94 %
-    net = networks30[4]
-    exact = LP().mu_min(net).mu_min
-    on = MC({"n_moves": 100000}).mu_min(net)
-    off = MC({"n_moves": 100000, "unload_below": 0.0}).mu_min(net)
-    assert on.info["unloaded_moves"] > 0 and off.info["unloaded_moves"] == 0
-    assert checked(on, net, tol=1e-10) == pytest.approx(exact, rel=1e-5)
-    assert checked(off, net, tol=1e-10) > 1.5 * exact
-
-
-def test_monte_carlo_is_deterministic_and_honours_its_parameters(networks30):
-    net = networks30[2]
-    a = MC({"n_moves": 2000, "seed": 3}).mu_min(net)
-    b = MC({"n_moves": 2000, "seed": 3}).mu_min(net)
-    c = MC({"n_moves": 2000, "seed": 4}).mu_min(net)
-    longer = MC({"n_moves": 20000, "seed": 3, "restarts": 2}).mu_min(net)
-    assert a.mu_min == b.mu_min and np.array_equal(a.f_t, b.f_t)
-    assert c.mu_min != a.mu_min
-    assert longer.info["moves"] == 40000 and longer.info["accepted"] != a.info["accepted"]
-    # more moves from the same seed continue the same descent: never worse here
-    assert longer.mu_min <= a.mu_min
-
-
-def test_monte_carlo_projector_follows_unloading(networks30):
-    # targeted moves use P = B^T B; an unloading move drops one basis direction per
-    # force component (Householder), and P is downdated by the dropped row: it must
-    # stay the projector of the remaining rows (1e-12: round-off of O(n) products),
-    # and the unloaded contact's components must no longer move (P e_c = 0)
-    net = networks30[4]
-    prob = balance_problem(net)
-    k = prob.k
-    aug = np.vstack([prob.dense, np.concatenate([np.ones(k), np.zeros(k)])[None, :]])
-    bt = mc_module.null_space_qr(aug)
-    pm = bt.T @ bt
-    d_act = bt.shape[0]
-    c = 5
-    for col in (c, k + c):
-        mc_module._householder_drop(bt, d_act, col)
-        mc_module._downdate(pm, bt[d_act - 1])
-        d_act -= 1
-    active = bt[:d_act]
-    assert np.max(np.abs(pm - active.T @ active)) <= 1e-12
-    assert np.max(np.abs(pm[[c, k + c]])) <= 1e-12
-    assert np.max(np.abs(active[:, [c, k + c]])) <= 1e-12
-
-
-@pytest.mark.parametrize("phase", ["feasibility", "always"])
-def test_monte_carlo_targeted_moves_give_certificates(networks30, phase):
-    for m, net in networks30.items():
-        exact = LP().mu_min(net).mu_min
-        r = MC({"n_moves": 3000, "targeted_fraction": 0.5, "targeted_phase": phase}).mu_min(net)
-        assert math.isfinite(r.mu_min)
-        assert checked(r, net, tol=1e-10) >= exact * (1 - 1e-9) - 1e-12
-
-
-def test_monte_carlo_closed_form_without_freedom():
-    # the two-disk cell has a one-dimensional self-stress space: no null-space moves, exact
-    net = network(two_disk_cell(np.radians(30)), 2)
-    r = MC().mu_min(net)
-    assert r.info["null_dim"] == 0
-    assert checked(r, net, tol=1e-12) == pytest.approx(np.tan(np.radians(30)), rel=1e-12)
 
 
 def test_bad_parameters_are_rejected():

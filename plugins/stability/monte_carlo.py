@@ -1,50 +1,75 @@
 """StabilityEstimator ``monte_carlo``: random search in the null space of
 the force/torque balance matrix, the paper's method (after Shaebani, Unger
-and Kertesz 2007), with a search that converges.
+and Kertesz), in two phases, with a checked certificate as its answer.
 
 State.  Every balanced force set with mean normal force 1 is ``f = f0 + B y``:
 ``f0`` is the balanced set closest (least squares) to uniform normal forces
 without friction, and the rows of ``B^T`` are an orthonormal basis of the null
 space of ``[A ; sum f_n]`` (balance plus normalisation).  Every move adds a
 multiple of a null-space vector, so balance and the normalisation hold
-exactly up to round-off (the final forces are projected back once).
+exactly up to round-off (the final forces are repaired once).
 
-Why the plain greedy search stalled: optima that leave contacts unloaded
-(at N = 30, m = 4: 9 of 53, two of them a pair whose |f_t|/f_n is fixed by
-geometry whenever loaded).  A random move never makes a force exactly zero,
-so the max ratio could not fall below that pair's.
+Phase 1, a feasible start (every f_n >= ``feasible_margin`` = 1e-4, forces of
+mean 1), before any unloading.  ``f0`` itself when it qualifies; else a
+random walk in the null space (:func:`mc_feasible`) that accepts moves not
+raising the convex penalty ``sum_c max(0, margin - f_n,c)^2``: basis moves
+with adapted steps and, for half of the moves, a randomly relaxed projection
+onto ``f_n,c = margin`` of the weakest contact (the balanced change closest to
+changing that f_n alone; Agmon-Motzkin with a random relaxation factor).  If
+the walk fails within ``feasibility_moves``, the start is one cone LP
+``G(phi)`` (:mod:`plugins.stability.cone_lp`) at ``mu = start_mu`` = 1e3:
+forces that nearly maximise the smallest f_n.  The paper's method needs some
+balanced start; the Monte Carlo character is kept where it matters, in the
+minimisation of max |f_t|/f_n.  The LP is also the proof: HiGHS infeasible, or
+``G(pi/2) = -max min f_n > 0``, means no balanced state with every f_n >= 0
+exists, and only then is ``mu_min = inf`` (status "infeasible").  A network
+that needs more friction than ``start_mu`` (or whose LP forces do not repair)
+is handed to the exact lp, status "lp_fallback".
 
-The search.
+Why phase 1 is separate: unloading moves that ran before a state with all
+f_n >= 0 was found could use up a one- or two-dimensional null space (an
+unloading removes up to two directions) and leave the search frozen at
+negative forces: mu_min = inf for 3 of 40 stored N = 30 packings at
+mu = 1.47 that lp proves stable (docs/stability.md).
+
+Phase 2, the search (:func:`mc_search`), from the feasible start.
 * Unloading moves: after an accepted move, the weakest contact with |f_n|
   and |f_t| below ``unload_below`` (forces of mean 1) is proposed at exactly
   zero (the smallest null-space change that does it); if accepted, the
   basis is rotated (a Householder reflection per column) so that it stays
-  zero.  Restarts return to the full basis from the best forces so far.
+  zero.  An unloading that would remove the last free direction is scored
+  as a candidate (it can become the best state) but never committed, so the
+  search never freezes.  Restarts return to the full basis from the best
+  forces so far, without redoing its unloadings at once (``restart_free``),
+  so a wrong unloading can be undone.
 * Acceptance: moves that do not increase (ties accepted) the log-sum-exp of
   the cone violations ``v_c = |f_t| cos phi - f_n sin phi`` (``surrogate =
   "lse"``; ``"max"``: their plain max), at ``phi = (1 - gap) x`` the best
-  angle so far (a Dinkelbach target; pi/2 before any state with all f_n > 0,
-  which then raises min f_n).  ``v`` is continuous where a contact unloads.
-  The sharpness rises from ``sharpness_start`` to ``sharpness_end`` (per unit
-  force) and the gap falls from ``target_gap_start`` to ``target_gap_end``,
-  geometrically over each restart in 256 stages.
+  angle so far (a Dinkelbach target).  ``v`` is continuous where a contact
+  unloads.  The sharpness rises from ``sharpness_start`` to ``sharpness_end``
+  (per unit force) and the gap falls from ``target_gap_start`` to
+  ``target_gap_end``, geometrically over each restart in 256 stages.
 * Moves: along one null-space basis vector (O(contacts) per move) with its
   own step size (x ``expand`` on acceptance, x ``expand**-1/4`` on rejection,
   never below ``step_min``), or with probability ``path_fraction`` along the
   evolution path (exponential average of accepted displacements, weight
-  ``path_memory``) with its own step size.
-* Every trial's true max angle over loaded contacts (above ``zero_force``
-  x max f_n) is checked and the best trial kept.  Its round-off is removed by
-  :func:`framework.balance.repair_certificate` (sparse LSQR with unloaded
-  contacts held at zero; contacts the search left at f_n < 0 within 1e-6 of
-  max f_n are unloaded too); the answer is the largest |f_t|/f_n of the
-  returned forces, recomputed by
-  :func:`framework.balance.check_certificate` (an upper bound).
-  ``mu_min = inf`` when no state with all ``f_n >= 0`` was found.
+  ``path_memory``) with its own step size; with ``targeted_phase =
+  "always"`` also along ``P e`` for the most violating contact.
 
-The hot loop is a numba kernel (``cache=True``); a seed fixes every random
-number.  Status is "approximate" (a search, not a proof), or "infeasible"
-when the balance equations with the normalisation have no solution.
+The answer.  Every trial's true max angle over loaded contacts (above
+``zero_force`` x max f_n) is checked and the best trial kept.  Its round-off
+is removed by :func:`framework.balance.repair_certificate` (sparse LSQR with
+unloaded contacts held at zero) and the forces are checked by
+:func:`framework.balance.check_certificate`: balance residual at most
+``CERTIFICATE_RESIDUAL`` = 1e-10 of max f_n (measured ~1e-15), every
+f_n >= 0, a finite ratio.  The same is done for the start, and the lower of
+the two checked ratios is returned, with those forces: ``mu_min`` is always
+the max |f_t|/f_n of the returned forces (an upper bound of the true
+mu_min), never above the start's.  When the moves run out, that best checked
+certificate is the answer (status "approximate": a search, not a proof).
+
+The hot loops are numba kernels (``cache=True``); a seed fixes every random
+number.
 
 Null space.  Dense: ``[A ; sum f_n]^T`` by a pivoted QR (rank from the
 diagonal of R, tolerance ``max(shape) eps |R_00|``), about 3-5x faster than
@@ -63,7 +88,7 @@ import numpy as np
 import scipy.linalg
 from pydantic import Field
 
-from framework.balance import balance_problem, check_certificate, repair_certificate
+from framework.balance import balance_problem, check_certificate, friction_ratio, repair_certificate
 from framework.interfaces import MuMinResult, Params, StabilityEstimator
 from framework.packing import ContactNetwork
 from framework.plugins import hookimpl
@@ -178,15 +203,23 @@ def _householder_drop(bt, d_act, col):
 
 
 @numba.njit(cache=True)
-def _opening_shift(bt, d_act, f, c, k, shift):
-    """Smallest null-space change that makes contact c's forces exactly zero
-    (written to ``shift``); False when the contact cannot be unloaded."""
+def _gram(bt, d_act, c, k):
+    """Gram entries (g11, g12, g22) of contact c's columns (c, k + c) over the
+    first ``d_act`` basis rows."""
     g11 = g12 = g22 = 0.0
     for i in range(d_act):
         a, b = bt[i, c], bt[i, k + c]
         g11 += a * a
         g12 += a * b
         g22 += b * b
+    return g11, g12, g22
+
+
+@numba.njit(cache=True)
+def _opening_shift(bt, d_act, f, c, k, shift):
+    """Smallest null-space change that makes contact c's forces exactly zero
+    (written to ``shift``); False when the contact cannot be unloaded."""
+    g11, g12, g22 = _gram(bt, d_act, c, k)
     r1, r2 = f[c], f[k + c]
     det = g11 * g22 - g12 * g12
     if det > 1e-12 * max(g11 * g22, 1e-300):
@@ -210,16 +243,105 @@ def _opening_shift(bt, d_act, f, c, k, shift):
 
 
 @numba.njit(cache=True)
+def _penalty(f, direction, s, k, margin, trial):
+    """Forces ``f + s direction`` (written to ``trial``); returns (the phase-1
+    penalty ``sum_c max(0, margin - f_n,c)^2``, min f_n)."""
+    pen = 0.0
+    fmin = np.inf
+    for c in range(k):
+        fn = f[c] + s * direction[c]
+        trial[c] = fn
+        if fn < margin:
+            pen += (margin - fn) ** 2
+        if fn < fmin:
+            fmin = fn
+    for q in range(k, f.size):
+        trial[q] = f[q] + s * direction[q]
+    return pen, fmin
+
+
+@numba.njit(cache=True)
+def mc_feasible(f0, bt, pn, n_moves, seed, step_start, step_min, expand, targeted_fraction, margin):
+    """Phase 1: a random walk in the null space from ``f0`` to a state with
+    every ``f_n >= margin`` (forces of mean 1), no unloading.
+
+    Moves are accepted when they do not increase the convex penalty
+    ``sum_c max(0, margin - f_n,c)^2``.  A basis move is along one
+    null-space row of ``bt`` with its own adapted step; a targeted move (share
+    ``targeted_fraction``; ``pn`` holds the rows ``P e_c`` of the null-space
+    projector for the normal components, a 0 x 0 array disables them) is a
+    relaxed projection onto ``f_n,c = margin`` for the contact with the
+    smallest f_n, with a uniformly random relaxation factor in (0, 2)
+    (Agmon-Motzkin relaxation, randomised).  Returns (forces, min f_n, moves
+    used); stops at the first state with min f_n >= margin."""
+    np.random.seed(seed)
+    d, n = bt.shape
+    k = n // 2
+    cur = f0.copy()
+    trial = np.empty(n)
+    zero = np.zeros(n)
+    pen, fmin = _penalty(cur, zero, 0.0, k, margin, trial)
+    if fmin >= margin or d == 0:
+        return cur, fmin, 0
+    sigma = np.full(d, step_start)
+    shrink = expand ** -0.25
+    targeted = targeted_fraction > 0.0 and pn.shape[0] == k and pn.shape[1] == n
+    for i in range(n_moves):
+        col = -1
+        j = 0
+        if targeted and np.random.random() < targeted_fraction:
+            col = 0
+            for c in range(1, k):
+                if cur[c] < cur[col]:
+                    col = c
+            if pn[col, col] <= 1e-12:
+                col = -1
+        if col >= 0:
+            direction = pn[col]
+            s = (margin - cur[col]) / pn[col, col] * 2.0 * np.random.random()
+        else:
+            j = np.random.randint(d)
+            direction = bt[j]
+            s = sigma[j] * np.random.standard_normal()
+        p_new, f_new = _penalty(cur, direction, s, k, margin, trial)
+        if p_new <= pen:
+            cur[:] = trial
+            pen, fmin = p_new, f_new
+            if col < 0:
+                sigma[j] *= expand
+            if fmin >= margin:
+                return cur, fmin, i + 1
+        elif col < 0:
+            sigma[j] = max(sigma[j] * shrink, step_min)
+    return cur, fmin, n_moves
+
+
+@numba.njit(cache=True)
+def _drops(bt, d_act, c, k):
+    """How many basis rows an unloading of contact c removes: the rank of
+    the columns (c, k + c) of the active rows (0, 1 or 2)."""
+    g11, g12, g22 = _gram(bt, d_act, c, k)
+    if g11 * g22 - g12 * g12 > 1e-12 * max(g11 * g22, 1e-300):
+        return 2
+    if max(g11, g22) > 1e-24:
+        return 1
+    return 0
+
+
+@numba.njit(cache=True)
 def mc_search(f0, bt_full, n_moves, restarts, seed, step_start, step_min, expand,
               sharpness_start, sharpness_end, use_lse, path_fraction, path_memory, zero_force,
-              open_below, gap_start, gap_end, p_full, targeted_fraction, targeted_always):
-    """Null-space random search.
+              open_below, gap_start, gap_end, p_full, targeted_fraction, restart_free):
+    """Phase 2: null-space random search for the smallest max |f_t|/f_n, from
+    a feasible ``f0`` (every loaded f_n > 0).
 
     ``bt_full``: (d, n) null-space basis rows; ``p_full``: the (n, n)
     projector ``bt^T bt`` onto the null space, for targeted moves (a 0 x 0
-    array when ``targeted_fraction`` is 0), made only while no state with all
-    f_n > 0 has been found unless ``targeted_always``.  Returns (best forces, best
-    max angle, accepted moves, moves with a new best, contacts unloaded)."""
+    array disables them).  An unloading move that would remove the last
+    direction of the active basis is scored as a candidate only (its state can
+    become the best), never committed, so a restart never freezes.  Returns
+    (best forces, best max angle, accepted moves, moves with a new best,
+    contacts unloaded)."""
     np.random.seed(seed)
     d, n = bt_full.shape
     k = n // 2
@@ -258,6 +380,11 @@ def mc_search(f0, bt_full, n_moves, restarts, seed, step_start, step_min, expand
         d_act = d
         opened[:] = False
         last_try[:] = np.inf
+        if rst > 0 and restart_free:
+            # a restart gives the contacts unloaded before their freedom back: those at
+            # zero are not unloaded again at once (only after their force halves)
+            for c in range(k):
+                last_try[c] = max(abs(cur[c]), abs(cur[k + c]))
         for j in range(d):
             sigma[j] = step_start
         sigma_path = step_start
@@ -266,7 +393,7 @@ def mc_search(f0, bt_full, n_moves, restarts, seed, step_start, step_min, expand
         beta = sharpness_start
         gap = gap_start
         # the cone is that of the best forces so far (Dinkelbach): any state with all
-        # violations < 0 beats them; before a positive state, phi = pi/2 (raise min f_n)
+        # violations < 0 beats them
         cphi, sphi, s_cur = _retarget(cur, zero, best_th, gap, beta, use_lse, zero_force, trial)
         for i in range(n_moves):
             if i % stage_len == 0 and i > 0:
@@ -278,8 +405,7 @@ def mc_search(f0, bt_full, n_moves, restarts, seed, step_start, step_min, expand
                 break
             along_path = path_norm > 0.0 and np.random.random() < path_fraction
             col = -1
-            if not along_path and targeted and (targeted_always or best_th >= 0.5 * math.pi) \
-                    and np.random.random() < targeted_fraction:
+            if not along_path and targeted and np.random.random() < targeted_fraction:
                 # targeted move: the balanced change closest to changing one force
                 # component of the most violating contact, P e_col / |P e_col|
                 c_w = _worst(cur, k, cphi, sphi, opened)
@@ -287,6 +413,7 @@ def mc_search(f0, bt_full, n_moves, restarts, seed, step_start, step_min, expand
                     col = c_w if np.random.random() < 0.5 else k + c_w
                     if pm[col, col] <= 1e-12:
                         col = -1
+            j = 0
             if along_path:
                 direction = path
                 s = sigma_path * np.random.standard_normal() / path_norm
@@ -345,11 +472,19 @@ def mc_search(f0, bt_full, n_moves, restarts, seed, step_start, step_min, expand
             if not _opening_shift(bt, d_act, cur, c, k, shift):
                 continue
             s_new, th = _eval(cur, shift, 1.0, k, cphi, sphi, beta, use_lse, zero_force, trial)
-            if s_new > s_cur:
+            trial[c] = 0.0
+            trial[k + c] = 0.0
+            new_best = th < best_th
+            if new_best:
+                best[:] = trial
+                best_th = th
+                improved += 1
+            if s_new > s_cur or d_act - _drops(bt, d_act, c, k) <= 0:
+                # rejected, or it would leave nothing to move: a candidate only
+                if new_best:
+                    cphi, sphi, s_cur = _retarget(cur, zero, best_th, gap, beta, use_lse, zero_force, trial)
                 continue
             cur[:] = trial
-            cur[c] = 0.0
-            cur[k + c] = 0.0
             s_cur = s_new
             opened[c] = True
             n_opened += 1
@@ -366,10 +501,7 @@ def mc_search(f0, bt_full, n_moves, restarts, seed, step_start, step_min, expand
                     d_act -= 1
             path[:] = 0.0
             path_norm = 0.0
-            if th < best_th:
-                best[:] = cur
-                best_th = th
-                improved += 1
+            if new_best:
                 cphi, sphi, s_cur = _retarget(cur, zero, best_th, gap, beta, use_lse, zero_force, trial)
     return best, best_th, accepted, improved, n_opened
 
@@ -386,13 +518,14 @@ def null_space_qr(aug: np.ndarray) -> np.ndarray:
 
 
 class MonteCarloEstimator(StabilityEstimator):
-    """mu_min by random search in the balance null space (an upper bound)."""
+    """mu_min by random search in the balance null space: a checked certificate
+    (an upper bound), never inf without a proof of infeasibility."""
 
     name = "monte_carlo"
 
     class Params(Params):
-        n_moves: int = Field(20000, ge=1, le=100_000_000, description="moves per restart")
-        restarts: int = Field(1, ge=1, le=1000,
+        n_moves: int = Field(5000, ge=1, le=100_000_000, description="moves per restart (phase 2)")
+        restarts: int = Field(4, ge=1, le=1000,
                               description="restarts from the best forces, step sizes and sharpness reset")
         seed: int = Field(0, ge=0, le=2**32 - 1, description="random seed (fixes the result)")
         step_start: float = Field(0.3, gt=0.0, le=10.0,
@@ -404,7 +537,7 @@ class MonteCarloEstimator(StabilityEstimator):
             "lse", description="accept on the log-sum-exp of the contact angles, or on their max")
         sharpness_start: float = Field(100.0, gt=0.0, le=1e14,
                                        description="initial log-sum-exp sharpness (per unit force)")
-        sharpness_end: float = Field(1e7, gt=0.0, le=1e14, description="final log-sum-exp sharpness (per unit force)")
+        sharpness_end: float = Field(1e5, gt=0.0, le=1e14, description="final log-sum-exp sharpness (per unit force)")
         path_fraction: float = Field(0.3, ge=0.0, le=1.0, description="share of moves along the evolution path")
         path_memory: float = Field(0.1, gt=0.0, le=1.0,
                                    description="weight of the newest accepted step in the evolution path")
@@ -414,28 +547,45 @@ class MonteCarloEstimator(StabilityEstimator):
         unload_below: float = Field(0.1, ge=0.0, le=1.0,
                                     description="unloading moves: a contact whose |f_n| and |f_t| fall below "
                                                 "this (forces of mean 1) is tried at exactly zero; 0 disables")
+        restart_free: bool = Field(True, description="a restart does not redo at once the unloadings of the "
+                                                  "best state it starts from (their forces may come back)")
         target_gap_start: float = Field(0.3, gt=0.0, lt=1.0,
                                         description="the surrogate's cone angle is (1 - gap) x the best angle "
                                                     "so far; gap at the start of each restart")
-        target_gap_end: float = Field(1e-6, gt=0.0, lt=1.0, description="gap at the end of each restart")
+        target_gap_end: float = Field(1e-4, gt=0.0, lt=1.0, description="gap at the end of each restart")
+        feasibility_moves: int = Field(
+            100_000, ge=0, le=100_000_000,
+            description="phase 1: largest number of walk moves towards every f_n >= feasible_margin "
+                        "(stops at the first such state); then the LP start")
+        feasible_margin: float = Field(1e-4, gt=0.0, le=0.5,
+                                       description="phase 1 ends when every f_n is at least this "
+                                                   "(forces of mean 1)")
+        start_mu: float = Field(1e3, gt=0.0, le=1e8,
+                                description="the LP start (when the walk fails) solves the cone LP at this "
+                                            "mu; a network that needs more friction goes to lp")
         targeted_fraction: float = Field(
             0.5, ge=0.0, le=1.0,
             description="share of moves along P e (P the null-space projector, e one force component of "
-                        "the contact with the largest cone violation): the balanced change closest to "
-                        "changing that force alone; 0 gives the plain random basis moves")
+                        "the contact with the smallest f_n in phase 1, the largest cone violation in "
+                        "phase 2): the balanced change closest to changing that force alone")
         targeted_phase: Literal["feasibility", "always"] = Field(
-            "feasibility", description="targeted moves only until a state with all f_n > 0 is found "
-                                       "(they make N = 1024 feasible; afterwards they measured no better), "
-                                       "or throughout")
+            "feasibility", description="targeted moves in phase 1 only, or in the phase-2 search too")
         max_unknowns: int = Field(20000, ge=2, le=10**6,
                                   description="refuse larger problems (dense null space and, for targeted "
                                               "moves, the projector: up to ~32 n^2 bytes)")
+
+    #: largest balance residual (relative to max f_n) of a returned certificate;
+    #: the repair leaves ~1e-15, a search's drift without it ~1e-12
+    CERTIFICATE_RESIDUAL = 1e-10
+    #: HiGHS feasibility tolerance of the LP start (forces of mean 1), as lp's
+    LP_TOLERANCE = 1e-10
 
     def mu_min(self, network: ContactNetwork) -> MuMinResult:
         t0 = time.perf_counter()
         p = self.params
         prob = balance_problem(network, frictional=True)
         k = prob.k
+        n_all = len(network.pairs)
         if 2 * k > p.max_unknowns:
             raise ValueError(f"monte_carlo: {2 * k} unknowns exceed max_unknowns = {p.max_unknowns} "
                              "(the null-space basis is dense)")
@@ -446,33 +596,116 @@ class MonteCarloEstimator(StabilityEstimator):
         rhs[-1] = float(k)
         target = norm[0].copy()
         f0 = target + scipy.linalg.lstsq(aug, rhs - aug @ target)[0]  # minimum-norm correction
-        n_all = len(network.pairs)
         if np.max(np.abs(aug @ f0 - rhs)) > 1e-8 * k:
             return self.result(math.inf, np.zeros(n_all), np.zeros(n_all), "infeasible",
                                time.perf_counter() - t0, math.nan,
-                               {"reason": "no balanced forces with sum f_n > 0 exist"})
+                               {"reason": "no balanced forces with sum f_n > 0 exist (least squares)"})
         bt = null_space_qr(aug)
-        # the projector (n x n) only when targeted moves can happen: always, or while
-        # the start has an f_n <= 0 (the feasibility phase)
-        need_p = p.targeted_fraction > 0.0 and (p.targeted_phase == "always" or float(np.min(f0[:k])) <= 0.0)
-        pm = bt.T @ bt if need_p else np.zeros((0, 0))
         t_basis = time.perf_counter() - t0
+        info = {"null_dim": int(bt.shape[0]), "basis_seconds": t_basis}
+
+        # phase 1: a feasible start (every f_n >= feasible_margin, or the LP's)
+        start, how, walk_moves = f0, "least_squares", 0
+        if float(np.min(f0[:k])) < p.feasible_margin:
+            how = None
+            if bt.shape[0] > 0 and p.feasibility_moves > 0:
+                pn = (bt[:, :k].T @ bt) if p.targeted_fraction > 0.0 else np.zeros((0, 0))
+                f1, fmin, walk_moves = mc_feasible(
+                    f0, bt, np.ascontiguousarray(pn), p.feasibility_moves, p.seed, p.step_start,
+                    p.step_min, p.expand, p.targeted_fraction, p.feasible_margin)
+                del pn
+                if fmin >= p.feasible_margin:
+                    start, how = f1, "walk"
+            if how is None:
+                verdict, f_lp, lp_info = self._lp_start(prob)
+                info.update(lp_info)
+                if verdict == "infeasible":
+                    info.update(start="lp", feasibility_moves_used=int(walk_moves))
+                    return self.result(math.inf, np.zeros(n_all), np.zeros(n_all), "infeasible",
+                                       time.perf_counter() - t0, math.nan, info)
+                if verdict == "undecided":
+                    return self._lp_fallback(network, t0, dict(info, start="lp",
+                                                                fallback_reason=lp_info["lp_start"]))
+                start, how = f_lp, "lp"
+        info.update(start=how, feasibility_moves_used=int(walk_moves))
+
+        # phase 2: the search for the smallest max |f_t|/f_n
+        pm = bt.T @ bt if (p.targeted_phase == "always" and p.targeted_fraction > 0.0) else np.zeros((0, 0))
         best, best_th, accepted, improved, n_opened = mc_search(
-            f0, bt, p.n_moves, p.restarts, p.seed, p.step_start, p.step_min, p.expand,
+            start, bt, p.n_moves, p.restarts, p.seed, p.step_start, p.step_min, p.expand,
             p.sharpness_start, p.sharpness_end, p.surrogate == "lse", p.path_fraction, p.path_memory,
             p.zero_force, p.unload_below, p.target_gap_start, p.target_gap_end, pm, p.targeted_fraction,
-            p.targeted_phase == "always")
-        best = repair_certificate(prob, best, p.zero_force)
-        fn, ft = prob.split(best)
+            p.restart_free)
+        info.update(accepted=int(accepted), improved=int(improved), unloaded_moves=int(n_opened),
+                    moves=p.n_moves * p.restarts)
+
+        # the answer: the best checked certificate among the search's best and the start
+        chosen = None
+        for label, f in (("search", best), ("start", start)):
+            cert, fn, ft = self._certificate(network, prob, f)
+            if cert is not None and (chosen is None or cert.max_ratio < chosen[1].max_ratio):
+                chosen = (label, cert, fn, ft)
+        if chosen is None:
+            return self._lp_fallback(network, t0, dict(info, fallback_reason="no checked certificate"))
+        label, cert, fn, ft = chosen
+        info["certificate"] = label
+        return self.result(cert.max_ratio, fn, ft, "approximate", time.perf_counter() - t0, cert.residual, info)
+
+    def _certificate(self, network, prob, f):
+        """Repair ``f`` (backbone vector) and check it: ``(certificate, f_n, f_t)``
+        with ``sum f_n = 1``, or ``(None, ., .)`` unless it proves stability at
+        its own max ratio (balance to :attr:`CERTIFICATE_RESIDUAL`, every
+        f_n >= 0, a finite ratio)."""
+        g = repair_certificate(prob, f, self.params.zero_force)
+        fn, ft = prob.split(g)
         total = float(np.sum(fn))
+        if not total > 0.0:
+            return None, fn, ft
         fn, ft = fn / total, ft / total
         cert = check_certificate(network, fn, ft)
-        found = cert.max_fn > 0.0 and cert.min_fn >= 0.0 and math.isfinite(cert.max_ratio)
-        mu = cert.max_ratio if found else math.inf
-        info = {"accepted": int(accepted), "improved": int(improved), "unloaded_moves": int(n_opened), "null_dim": int(bt.shape[0]),
-                "moves": p.n_moves * p.restarts, "found_positive": bool(found),
-                "basis_seconds": t_basis}
-        return self.result(mu, fn, ft, "approximate", time.perf_counter() - t0, cert.residual, info)
+        ok = (cert.max_fn > 0.0 and cert.min_fn >= 0.0 and cert.residual <= self.CERTIFICATE_RESIDUAL
+              and math.isfinite(cert.max_ratio))
+        return (cert if ok else None), fn, ft
+
+    def _lp_start(self, prob):
+        """The cone LP ``G(phi)`` (:mod:`plugins.stability.cone_lp`) at
+        ``phi = atan(start_mu)``: forces with ``|f_t| <= start_mu f_n`` that
+        maximise, nearly, the smallest f_n.  Returns ``(verdict, forces,
+        info)``; verdict "feasible" (forces repaired, a checked start),
+        "infeasible" (HiGHS finds no balanced forces with f_n >= 0, or
+        ``G(pi/2) = -max min f_n > 0``: every balanced state has an f_n < 0;
+        a proof to the LP tolerance) or "undecided" (the network needs more
+        than ``start_mu``, or the LP forces do not repair into a
+        certificate)."""
+        from plugins.stability.cone_lp import LinprogConeModel
+
+        tol = self.LP_TOLERANCE
+        model = LinprogConeModel(prob, tol)
+        sol = model.solve(math.atan(self.params.start_mu))
+        if sol is None:
+            return "infeasible", None, {"lp_start": "no balanced forces with f_n >= 0 (HiGHS: infeasible)"}
+        if sol.value > tol:
+            top = model.solve(0.5 * math.pi)
+            if top is None or top.value > tol:
+                value = math.nan if top is None else top.value
+                return "infeasible", None, {"lp_start": f"every balanced state has an f_n < 0 "
+                                                        f"(G(pi/2) = {value:.3g})"}
+            return "undecided", None, {"lp_start": f"needs mu > start_mu = {self.params.start_mu:g} "
+                                                   f"(G = {sol.value:.3g})"}
+        f = repair_certificate(prob, sol.forces, self.params.zero_force)
+        fn, ft = prob.split(f)
+        if not (np.min(f[:prob.k]) >= 0.0 and math.isfinite(friction_ratio(fn, ft))):
+            return "undecided", None, {"lp_start": "LP forces did not repair into a certificate"}
+        return "feasible", f, {"lp_start": f"G = {sol.value:.3g} at mu = {self.params.start_mu:g}"}
+
+    def _lp_fallback(self, network, t0, info):
+        """The exact lp's answer, for a network the search could not start on."""
+        from plugins.stability.lp import LPEstimator
+
+        r = LPEstimator().mu_min(network)
+        info = dict(info, lp_status=r.status, lp_info=r.info)
+        return self.result(r.mu_min, r.f_n, r.f_t, "lp_fallback" if r.status != "infeasible" else "infeasible",
+                           time.perf_counter() - t0, r.residual, info)
 
 
 @hookimpl
