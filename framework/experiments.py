@@ -85,17 +85,18 @@ class _CompileClock:
     from numba's ``numba:compile`` events, outermost events only."""
 
     def __init__(self):
-        self.total, self._depth, self._start = 0.0, 0, 0.0
+        self.total, self.cpu, self._depth, self._start, self._cpu_start = 0.0, 0.0, 0, 0.0, 0.0
 
     def on_start(self, _event):
         if self._depth == 0:
-            self._start = time.perf_counter()
+            self._start, self._cpu_start = time.perf_counter(), time.process_time()
         self._depth += 1
 
     def on_end(self, _event):
         self._depth -= 1
         if self._depth == 0:
             self.total += time.perf_counter() - self._start
+            self.cpu += time.process_time() - self._cpu_start
 
 
 _COMPILE_CLOCK: _CompileClock | None = None
@@ -116,19 +117,22 @@ def compile_clock() -> _CompileClock:
 
 def execute_unit(kind_name: str, cfg_json: str, unit: Unit):
     """Worker entry point (picklable): rebuild the config, run one unit. Returns
-    (result, seconds of computation, seconds of numba compilation within them):
-    the first unit of a process compiles (or loads the cache), and a trade-off
-    must not bill that to whichever setting happens to run first."""
+    (result, wall seconds of computation, wall seconds of numba compilation
+    within them, CPU seconds of computation): the first unit of a process
+    compiles (or loads the cache), and a trade-off must not bill that to
+    whichever setting happens to run first; CPU seconds do not grow when other
+    work shares the cores, so settings run at different times compare fairly."""
     import json
 
     reg = default_registry()
     kinds = experiment_kinds(reg)
     cfg = parse_config(json.loads(cfg_json), "<worker>", kinds, reg)
     clock = compile_clock()
-    c0, t0 = clock.total, time.perf_counter()
+    c0, k0, t0, p0 = clock.total, clock.cpu, time.perf_counter(), time.process_time()
     result = kinds[kind_name].execute(cfg, unit, reg)
     wall, compiled = time.perf_counter() - t0, clock.total - c0
-    return result, wall - compiled, compiled
+    cpu = time.process_time() - p0 - (clock.cpu - k0)
+    return result, wall - compiled, compiled, cpu
 
 
 POLL_SECONDS = 1.0
@@ -183,10 +187,10 @@ def run_experiment(cfg: ExperimentConfig, store: Store, executor=None, progress:
                             dispatched.append(u)
                             yield u
 
-                for result, seconds, compiled in executor.map(execute_unit, cfg.kind, cfg_json, claims()):
+                for result, seconds, compiled, cpu in executor.map(execute_unit, cfg.kind, cfg_json, claims()):
                     unit = dispatched.popleft()
                     store.complete_unit(claimed.pop(unit.key), seconds,
-                                        lambda s, row: kind.persist(s, exp, row, result), compiled)
+                                        lambda s, row: kind.persist(s, exp, row, result), compiled, cpu)
                     _advance(bar, len(store.done_units(exp.id)))
                 # what is left is claimed by other processes: wait for them, and take
                 # over the claims of any that die

@@ -97,7 +97,7 @@ def front(store, experiment, cfg, path):
         ax.set_yscale("log")
         ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x:.3g}"))
         ax.xaxis.set_minor_formatter(NullFormatter())
-        ax.set_xlabel(f"seconds of {subject.split('.', 1)[0]} (work units, compilation excluded)", fontsize=8)
+        ax.set_xlabel(f"seconds of {subject.split('.', 1)[0]} (CPU, compilation excluded)", fontsize=8)
         ax.set_ylabel(_what(subject), fontsize=8)
         ax.set_title(subject, fontsize=9)
     for ax in list(axes.flat)[len(subjects):]:

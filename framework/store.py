@@ -133,6 +133,7 @@ class WorkUnit(Base):
     status: Mapped[str] = mapped_column(String(20))        # claimed | done
     seconds: Mapped[float | None] = mapped_column(Float, nullable=True)      # computing, compilation excluded
     compile_seconds: Mapped[float | None] = mapped_column(Float, nullable=True)  # numba compilation/cache loads
+    cpu_seconds: Mapped[float | None] = mapped_column(Float, nullable=True)      # CPU time, compilation excluded
     host: Mapped[str] = mapped_column(String(300))
     finished: Mapped[str | None] = mapped_column(String(40), nullable=True)
     # the process that claimed the unit ("host:pid") and its last sign of life (epoch s)
@@ -476,7 +477,8 @@ class Store:
             row.owner, row.heartbeat, row.host = me, time.time(), host()
             return row.id
 
-    def complete_unit(self, unit_id: int, seconds: float, persist, compile_seconds: float | None = None) -> bool:
+    def complete_unit(self, unit_id: int, seconds: float, persist, compile_seconds: float | None = None,
+                      cpu_seconds: float | None = None) -> bool:
         """Mark a claimed unit done and add its rows (``persist(session, unit_row)``)
         in one transaction; False (and nothing written) if the claim was lost."""
         with self.transaction() as s:
@@ -484,7 +486,7 @@ class Store:
             if row is None or row.status != "claimed" or row.owner != owner_id():
                 return False
             row.status, row.seconds, row.finished, row.heartbeat = "done", seconds, utcnow(), None
-            row.compile_seconds = compile_seconds
+            row.compile_seconds, row.cpu_seconds = compile_seconds, cpu_seconds
             s.flush()
             persist(s, row)
             return True

@@ -377,7 +377,10 @@ class Tradeoff(ExperimentKind):
         summary = {"settings": []}
         with store.transaction() as s:
             s.query(BenchmarkRow).filter(BenchmarkRow.experiment_id == experiment.id).delete()
-            seconds = [{orig: float(s.execute(select(func.coalesce(func.sum(WorkUnit.seconds), 0.0))
+            # CPU seconds (compilation excluded): settings run one after the other, maybe
+            # beside other work, and CPU time does not grow with the load
+            seconds = [{orig: float(s.execute(select(func.coalesce(func.sum(
+                func.coalesce(WorkUnit.cpu_seconds, WorkUnit.seconds)), 0.0))
                                               .where(WorkUnit.experiment_id == e.id)).scalar())
                         for orig, e in ex.items()} for ex in exps]
             for k, setting in enumerate(cfg.settings):
