@@ -371,8 +371,11 @@ class Experiment:
                            json_columns=("setting", "info"))
 
     def units(self):
-        """Work units: key, seed, status, seconds, host, finished."""
-        return self._frame(WorkUnit, ["id", "key", "seed", "status", "seconds", "host", "finished"])
+        """Work units: key, seed, status, seconds (and compile_seconds,
+        cpu_seconds where the schema has them), host, finished."""
+        cols = [c for c in ("id", "key", "seed", "status", "seconds", "compile_seconds", "cpu_seconds", "host",
+                            "finished") if hasattr(WorkUnit, c)]
+        return self._frame(WorkUnit, cols)
 
     # -- figures ---------------------------------------------------------
     def plot(self, figure: str, path: str | os.PathLike | None = None) -> Path:
