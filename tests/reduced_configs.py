@@ -25,6 +25,11 @@ PACKINGS = 2               # per (n, mu) of a stability stage
 MC_MOVES = 300             # Monte Carlo moves per restart
 
 
+# what reduce_config cuts: a trade-off setting that overrides one of these is cut back
+SIZE_KEYS = {"trials", "trials_per_unit", "limit", "packings_per_unit", "n_moves", "restarts", "ds", "dlambda",
+             "event_refine", "fan_rays", "fan_rings", "max_points", "points"}
+
+
 def _read(path: Path) -> dict:
     return yaml.safe_load(Path(path).read_text())
 
@@ -63,11 +68,13 @@ def reduce_config(cfg: dict, base_dir: Path = EXPERIMENTS) -> dict:
         cfg["trials"] = trials
         cfg["trials_per_unit"] = min(cfg.get("trials_per_unit", 50), trials, 25)
     elif kind == "tradeoff":
-        # the base experiment reduced; the reference, the default and one more setting
+        # the base experiment reduced; the reference and the default setting, without
+        # the overrides of the sizes reduced here (a finer reference would undo them)
         base = cfg["base"]
         cfg["base"] = reduce_config(_read(base_dir / base) if isinstance(base, str) else base, base_dir)
-        keep = [k for k, st in enumerate(cfg["settings"]) if k < 2 or st.get("default")]
-        cfg["settings"] = [cfg["settings"][k] for k in keep]
+        keep = [dict(st, set=[x for x in st.get("set", []) if x.split("=")[0].split(".")[-1] not in SIZE_KEYS])
+                for k, st in enumerate(cfg["settings"]) if k == 0 or st.get("default")]
+        cfg["settings"] = keep if len(keep) >= 2 else [dict(st) for st in cfg["settings"][:2]]
     elif kind == "jamming_tradeoff":
         cfg["base"] = dict(cfg["base"], trials=min(cfg["base"]["trials"], 2), trials_per_unit=2)
     elif kind == "stability":
