@@ -37,7 +37,7 @@ HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
 
 # modules of this folder that are not benchmarks
-HELPERS = {"numpy_reference.py", "run_all.py"}
+HELPERS = {"numpy_reference.py", "run_all.py", "tradeoff_table.py"}  # tradeoff_table: a report of a stored run
 
 
 @dataclass

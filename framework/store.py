@@ -337,6 +337,7 @@ class Store:
             if not self.has_schema():
                 raise StoreError(f"database {self.url!r} holds no frictional-families tables "
                                  "(families run creates them; check --db or FAMILIES_DB)")
+            self._upgrade_for_reading(url)
         elif self._file is None or self._file.exists():
             self.ensure_schema()
 
@@ -352,6 +353,24 @@ class Store:
         except (SQLAlchemyError, ModuleNotFoundError) as exc:
             raise StoreError(f"cannot open database {self.url!r}: {_first_line(exc)}{_driver_hint(exc)}") from None
         return self._schema
+
+    def _upgrade_for_reading(self, url) -> None:
+        """A database made by an earlier version lacks columns added since; the
+        ORM cannot read it. Add them (nullable, no data touched) through a writing
+        connection when the database allows it, else say what to do."""
+        with self.engine.connect() as conn:
+            insp = inspect(conn)
+            missing = [f"{t.name}.{c.name}" for t in Base.metadata.sorted_tables if insp.has_table(t.name)
+                       for c in t.columns if c.name not in {x["name"] for x in insp.get_columns(t.name)}]
+        if not missing:
+            return
+        try:
+            Store(url, create=True).engine.dispose()
+        except StoreError as exc:
+            raise StoreError(f"database {self.url!r} was made by an earlier version (it lacks "
+                             f"{', '.join(missing[:4])}{' ...' if len(missing) > 4 else ''}) and cannot be "
+                             f"upgraded here ({exc}); open it once where it is writable, e.g. with "
+                             "families run, or copy it") from None
 
     def ensure_schema(self) -> None:
         """Create the database and its tables if missing (safe when several
