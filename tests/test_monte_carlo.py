@@ -306,3 +306,29 @@ def test_phase_one_walk_reaches_the_margin(networks30):
             continue
         assert fmin >= 1e-4 and f[:k].min() == fmin and 0 < used < 100000
         assert np.max(np.abs(aug @ f - rhs)) <= 1e-12 * k
+
+
+def test_long_runs_stay_balanced(frozen):
+    # a 1-d null space, 250000 moves: the evolution path used to be built from
+    # trial - cur, which for steps small against the forces is mostly round-off
+    # of cur; path moves then left the null space (measured: residual 2.0 and a
+    # "best" of 0.454 that repaired to 1.94 against lp's 1.0096 on a stored packing).
+    # Now the best state stays balanced to round-off before its repair (1e-12 of
+    # forces of mean 1) and a longer run is not worse than the default one (1e-4:
+    # the precision of the default schedule, sharpness 1e5 and gap 1e-4)
+    net = frozen[1]
+    prob = balance_problem(net)
+    k = prob.k
+    aug = np.vstack([prob.dense, np.concatenate([np.ones(k), np.zeros(k)])[None, :]])
+    rhs = np.zeros(aug.shape[0])
+    rhs[-1] = k
+    f0 = np.linalg.lstsq(aug, rhs, rcond=None)[0]
+    bt = mc_module.null_space_qr(aug)
+    pn = np.ascontiguousarray(bt[:, :k].T @ bt)
+    start, _, _ = mc_module.mc_feasible(f0, bt, pn, 100000, 0, 0.3, 1e-12, 1.5, 0.5, 1e-4)
+    best, th, *_ = mc_module.mc_search(start, bt, 250000, 1, 0, 0.3, 1e-12, 1.5, 100.0, 1e5, True, 0.3, 0.1,
+                                       1e-9, 0.1, 0.3, 1e-4, np.zeros((0, 0)), 0.5, True)
+    assert np.max(np.abs(aug @ best - rhs)) <= 1e-12 * k
+    exact = LP().mu_min(net).mu_min
+    assert math.tan(th) == pytest.approx(exact, rel=1e-4)
+    assert MC({"n_moves": 250000}).mu_min(net).mu_min == pytest.approx(exact, rel=1e-4)

@@ -94,6 +94,12 @@ from framework.packing import ContactNetwork
 from framework.plugins import hookimpl
 
 N_STAGES = 256
+#: a path move needs |path| > PATH_PRECISION x the average |step| it was made of
+#: (its direction then carries at most ~eps / PATH_PRECISION of round-off)
+PATH_PRECISION = 1e-6
+#: the current state is projected back onto the balanced states every
+#: max(PROJECT_EVERY, null dimension) moves (O(d n) each: O(n) per move amortised)
+PROJECT_EVERY = 1000
 
 
 @numba.njit(cache=True)
@@ -317,6 +323,15 @@ def mc_feasible(f0, bt, pn, n_moves, seed, step_start, step_min, expand, targete
 
 
 @numba.njit(cache=True)
+def _project(x, f0, bt):
+    """``x`` replaced in place by its orthogonal projection onto the affine space
+    ``f0 + span(rows of bt)``: removes the round-off a long run of moves leaves
+    outside the balanced states (O(d n))."""
+    y = bt @ (x - f0)
+    x[:] = f0 + bt.T @ y
+
+
+@numba.njit(cache=True)
 def _drops(bt, d_act, c, k):
     """How many basis rows an unloading of contact c removes: the rank of
     the columns (c, k + c) of the active rows (0, 1 or 2)."""
@@ -370,9 +385,11 @@ def mc_search(f0, bt_full, n_moves, restarts, seed, step_start, step_min, expand
     ratio = sharpness_end / sharpness_start
     gap_ratio = gap_end / gap_start
     gap = gap_start
+    proj_every = max(PROJECT_EVERY, d)
     for rst in range(restarts):
         if rst > 0:
             cur[:] = best
+            _project(cur, f0, bt_full)
         bt[:, :] = bt_full
         if targeted:
             pm[:, :] = p_full
@@ -390,6 +407,7 @@ def mc_search(f0, bt_full, n_moves, restarts, seed, step_start, step_min, expand
         sigma_path = step_start
         path[:] = 0.0
         path_norm = 0.0
+        path_mass = 0.0
         beta = sharpness_start
         gap = gap_start
         # the cone is that of the best forces so far (Dinkelbach): any state with all
@@ -401,9 +419,14 @@ def mc_search(f0, bt_full, n_moves, restarts, seed, step_start, step_min, expand
                 beta = sharpness_start * ratio ** x
                 gap = gap_start * gap_ratio ** x
                 cphi, sphi, s_cur = _retarget(cur, zero, best_th, gap, beta, use_lse, zero_force, trial)
+            if i % proj_every == 0 and i > 0:
+                _project(cur, f0, bt_full)
+                cphi, sphi, s_cur = _retarget(cur, zero, best_th, gap, beta, use_lse, zero_force, trial)
             if d_act == 0:
                 break
-            along_path = path_norm > 0.0 and np.random.random() < path_fraction
+            # the path is an average of displacements: when they cancel, its direction
+            # is round-off (relative error eps * mass / norm) and leaves the null space
+            along_path = path_norm > PATH_PRECISION * path_mass and np.random.random() < path_fraction
             col = -1
             if not along_path and targeted and np.random.random() < targeted_fraction:
                 # targeted move: the balanced change closest to changing one force
@@ -427,14 +450,20 @@ def mc_search(f0, bt_full, n_moves, restarts, seed, step_start, step_min, expand
             s_new, th = _eval(cur, direction, s, k, cphi, sphi, beta, use_lse, zero_force, trial)
             moved = s_new <= s_cur
             if moved:
-                # accepted (ties too); path: exponential average of displacements
+                # accepted (ties too); path: exponential average of displacements, taken
+                # as s x direction (a null-space vector), not as trial - cur: when a step is
+                # small against the forces, that difference is mostly the round-off of
+                # cur (eps |f| per component) and would steer the path off the null space
                 norm2 = 0.0
+                step2 = 0.0
                 for q in range(n):
-                    step_q = trial[q] - cur[q]
+                    step_q = s * direction[q]
                     path[q] = (1.0 - path_memory) * path[q] + path_memory * step_q
                     norm2 += path[q] * path[q]
+                    step2 += step_q * step_q
                     cur[q] = trial[q]
                 path_norm = math.sqrt(norm2)
+                path_mass = (1.0 - path_memory) * path_mass + path_memory * math.sqrt(step2)
                 s_cur = s_new
                 accepted += 1
                 if along_path:
@@ -501,6 +530,7 @@ def mc_search(f0, bt_full, n_moves, restarts, seed, step_start, step_min, expand
                     d_act -= 1
             path[:] = 0.0
             path_norm = 0.0
+            path_mass = 0.0
             if new_best:
                 cphi, sphi, s_cur = _retarget(cur, zero, best_th, gap, beta, use_lse, zero_force, trial)
     return best, best_th, accepted, improved, n_opened
