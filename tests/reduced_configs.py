@@ -75,8 +75,6 @@ def reduce_config(cfg: dict, base_dir: Path = EXPERIMENTS) -> dict:
         keep = [dict(st, set=[x for x in st.get("set", []) if x.split("=")[0].split(".")[-1] not in SIZE_KEYS])
                 for k, st in enumerate(cfg["settings"]) if k == 0 or st.get("default")]
         cfg["settings"] = keep if len(keep) >= 2 else [dict(st) for st in cfg["settings"][:2]]
-    elif kind == "jamming_tradeoff":
-        cfg["base"] = dict(cfg["base"], trials=min(cfg["base"]["trials"], 2), trials_per_unit=2)
     elif kind == "stability":
         q = cfg["packings"]
         q["limit"] = min(q.get("limit") or PACKINGS, PACKINGS)

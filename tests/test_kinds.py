@@ -133,29 +133,30 @@ def test_tradeoff_pairs_the_same_initial_states(db_url, write_yaml):
     store = Store(db_url)
     cfg = load(write_yaml("""
         name: to
-        kind: jamming_tradeoff
-        seed: 5
-        base: {n: 6, trials: 6, trials_per_unit: 3}
+        kind: tradeoff
+        base: {name: b, kind: jamming_ensemble, seed: 5, n: 6, trials: 6, trials_per_unit: 3}
         settings:
-          - {label: ref, minimizer: {name: fire, params: {ftol: 1.0e-7}}}
-          - {label: same protocol, minimizer: {name: fire, params: {ftol: 1.0e-6}}}
-          - {label: wide window, enumerator: {name: jamming, params: {v_low: 1.0e-8, v_high: 2.0e-8}}}
+          - {label: ref, set: [minimizer.params.ftol=1.0e-7]}
+          - {label: same protocol, set: [minimizer.params.ftol=1.0e-6]}
+          - {label: wide window, set: [enumerator.params.v_low=1.0e-8, enumerator.params.v_high=2.0e-8]}
         """))
-    exp = run_experiment(cfg, store, progress=False)
-    s = exp.summary
-    assert s["ref"]["phi_error_mean"] == 0.0 and s["ref"]["same_packing_fraction"] == 1.0
+    run_experiment(cfg, store, progress=False)
+    with store.sessions() as s:
+        rows = {(r.subject, r.setting["k"]): r.info for r in s.query(BenchmarkRow)
+                if r.subject.startswith("b.packings.")}
+    assert rows[("b.packings.phi_J", 0)]["mean_abs"] == 0.0 and rows[("b.packings.same_packing", 0)]["mean_abs"] == 0.0
     # a wide window stops ~sqrt(2e-8) ~ 1e-4 above onset: phi_J moves by more than
     # the default window's 1e-6 grouping tolerance, but not by a packing's spacing
-    assert 1e-6 < s["wide window"]["phi_error_mean"] < 0.05
-    assert all(v["packings"] == 6 for v in s.values())
+    assert 1e-6 < rows[("b.packings.phi_J", 2)]["mean_abs"] < 0.05
+    assert all(rows[("b.packings.phi_J", k)]["pairs"] == 6 for k in range(3))
 
 
 def test_tradeoff_bad_setting_is_named(write_yaml, db_url, capsys):
     path = write_yaml("""
         name: to
-        kind: jamming_tradeoff
-        base: {n: 6, trials: 2}
-        settings: [{label: a}, {minimizer: {name: fire, params: {ftol: 2}}}]
+        kind: tradeoff
+        base: {name: b, kind: jamming_ensemble, n: 6, trials: 2}
+        settings: [{label: a}, {label: b, set: [minimizer.params.ftol=2]}]
         """)
     assert main(["--db", db_url, "run", str(path), "--no-progress"]) == 2
     err = capsys.readouterr().err

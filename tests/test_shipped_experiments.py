@@ -30,7 +30,6 @@ FILES = sorted(p.name for p in EXPERIMENTS.glob("*.yaml"))
 # the rows each kind must have stored (table, at least how many)
 ROWS = {
     "jamming_ensemble": [(PackingRow, 1), (Observable, 1)],
-    "jamming_tradeoff": [(BenchmarkRow, 2)],
     "stability": [(MuMinRow, 1), (Observable, 1), (BenchmarkRow, 1)],
     "probability_fit": [(FitRow, 1), (Observable, 1)],
     "z_prediction": [(Observable, 1)],

@@ -10,6 +10,6 @@ def families_experiment_kinds():
     from framework.kinds.probability import ProbabilityFit, ZPrediction
     from framework.kinds.spring_network import SpringNetworkKind
     from framework.kinds.stability import Stability
-    from framework.kinds.tradeoff import JammingTradeoff, Tradeoff
+    from framework.kinds.tradeoff import Tradeoff
 
-    return [JammingEnsemble(), Stability(), ProbabilityFit(), ZPrediction(), Pipeline(), JammingTradeoff(), Tradeoff(), SpringNetworkKind()]
+    return [JammingEnsemble(), Stability(), ProbabilityFit(), ZPrediction(), Pipeline(), Tradeoff(), SpringNetworkKind()]
