@@ -12,7 +12,10 @@ Protocol, per trial:
 
 Compression is affine: positions and box scale together.  The whole loop
 is one numba function that calls the minimizer's numba kernel, so Python
-runs once per trial.
+runs once per trial.  :func:`jam` and :func:`jam_frictional` take the relax
+and force kernels as arguments; trials run them through
+:func:`framework.jit.bind`, which specialises them per (minimizer, law)
+kernel pair and caches the result across processes (docs/performance.md).
 
 Frictional laws (``needs_rotation``; :func:`jam_frictional`, docs/friction.md):
 the same decisions on V/N, where V includes the tangential spring energy.
@@ -35,6 +38,7 @@ from numba import njit
 from pydantic import Field, model_validator
 
 from framework.interfaces import EnumerationTask, Enumerator, Params
+from framework.jit import bind
 from framework.packing import Packing, box_for_fraction, wrap
 from framework.plugins import hookimpl
 
@@ -81,7 +85,7 @@ def rescale(pos, box, phi, new_phi):
     return new_phi
 
 
-@njit(cache=False)  # takes a kernel argument: see docs/friction.md, 'Compilation'
+@njit(cache=False)  # takes kernel arguments; cached through framework.jit.bind
 def jam(relax, force_kernel, pos, diam, box, lp, mp, v_low, v_high, dphi0, dphi_min, max_cycles):
     """Compress/decompress ``pos`` and ``box`` (in place) to jamming onset.
 
@@ -109,7 +113,7 @@ def jam(relax, force_kernel, pos, diam, box, lp, mp, v_low, v_high, dphi0, dphi_
     return TOO_MANY_CYCLES, e, max_cycles, total
 
 
-@njit(cache=False)  # takes a kernel argument: see docs/friction.md, 'Compilation'
+@njit(cache=False)  # takes kernel arguments; cached through framework.jit.bind
 def jam_frictional(relax, force_kernel, pos, theta, diam, box, lp, state, mp, v_low, v_high, dphi0,
                    dphi_min, max_cycles):
     """:func:`jam` for laws with rotations and history: ``theta`` and the
@@ -189,16 +193,16 @@ class Jamming(Enumerator):
         fk, lp = law.force_kernel(task.n, box_for_fraction(task.diameters, 0.95), task.diameters)
         meta = {"window": [p.v_low, p.v_high]}
         if not law.needs_rotation:
-            status, e, cycles, steps = jam(relax, fk, pos, task.diameters, box, lp, mp, p.v_low,
-                                           p.v_high, p.dphi, p.dphi_min, p.max_cycles)
+            status, e, cycles, steps = bind(jam, relax, fk)(pos, task.diameters, box, lp, mp, p.v_low,
+                                                            p.v_high, p.dphi, p.dphi_min, p.max_cycles)
             packing = Packing(wrap(pos, box), task.diameters, box, energy=float(e),
                               mu=float(getattr(law.params, "mu", 0.0)), meta=meta)
         else:
             theta = np.zeros(task.n)
             state = law.new_state(task.n)
-            status, e, cycles, steps = jam_frictional(relax, fk, pos, theta, task.diameters, box, lp,
-                                                      state, mp, p.v_low, p.v_high, p.dphi,
-                                                      p.dphi_min, p.max_cycles)
+            status, e, cycles, steps = bind(jam_frictional, relax, fk)(
+                pos, theta, task.diameters, box, lp, state, mp, p.v_low, p.v_high, p.dphi,
+                p.dphi_min, p.max_cycles)
             packing = Packing(wrap(pos, box), task.diameters, box, energy=float(e),
                               mu=float(law.params.mu), angles=theta,
                               history=law.history_of(state, pos, box), meta=meta)
