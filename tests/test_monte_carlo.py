@@ -176,8 +176,8 @@ def test_closed_form_without_freedom():
 def test_cundall_strack_packings_never_inf_and_never_below_lp(mu):
     # 6 N = 30 packings per mu (other seeds than the frozen ones): a checked
     # certificate, never inf, never below lp.  At mu = 1 (null spaces of 0-2
-    # dimensions) the default budget reaches lp (measured <= 5.7e-5 relative); at
-    # mu = 0.1 (10-15 dimensions) it does not always (measured up to +3.6: the
+    # dimensions) the default budget is within 1 % of lp (measured <= 4.8e-3); at
+    # mu = 0.1 (10-15 dimensions) it does not always (measured up to +0.26: the
     # budget table in docs/stability.md), so only the certificate is asserted there
     for trial in range(6):
         p = cs_packing(30, mu, 7, trial, count=6)
@@ -187,7 +187,7 @@ def test_cundall_strack_packings_never_inf_and_never_below_lp(mu):
         mu_mc = checked(r, net)
         not_below_lp(mu_mc, exact)
         if mu == 1.0:
-            assert mu_mc <= exact.mu_min * (1 + 1e-3)
+            assert mu_mc <= exact.mu_min * (1 + 1e-2)
 
 
 @pytest.mark.slow
@@ -211,10 +211,10 @@ def test_never_below_lp(networks30):
 
 
 # measured relative errors (mu_mc - mu_lp) / mu_lp at 4 restarts x 25000 moves, seed 0,
-# default schedule: m = 1: 0.984 (the search stays on a wrong set of unloaded contacts
-# here whatever the budget), m = 2: 0.00995, m = 4: 0.450; the bounds are those numbers
+# default schedule: m = 1: 1.01 (the search stays on a wrong set of unloaded contacts
+# here whatever the budget), m = 2: 0.00477, m = 4: 0.0115; the bounds are those numbers
 # rounded up, so a regression of the search fails the test
-MC_BOUND = {1: 1.0, 2: 0.02, 4: 0.5}
+MC_BOUND = {1: 1.1, 2: 0.01, 4: 0.02}
 
 
 @pytest.mark.parametrize("m", [1, 2, 4])
@@ -230,11 +230,13 @@ def test_error_at_a_large_budget(networks30, m):
 def test_unloading_moves_reach_the_optimum(networks30):
     # m = 4: the optimum leaves 9 contacts unloaded (two of them a pair whose ratio is
     # fixed by geometry at 0.45 whenever loaded); with unloading moves a long sharp
-    # search (1e5 moves, sharpness to 1e7, gap to 1e-6) reaches lp (measured 3.2e-7),
+    # search (1e5 moves, sharpness to 1e7, gap to 1e-6, unloading below 0.1) reaches
+    # lp (measured 3.2e-7),
     # without them (unload_below = 0) it stops at +94 %
     net = networks30[4]
     exact = LP().mu_min(net).mu_min
-    sharp = {"n_moves": 100000, "restarts": 1, "sharpness_end": 1e7, "target_gap_end": 1e-6}
+    sharp = {"n_moves": 100000, "restarts": 1, "sharpness_end": 1e7, "target_gap_end": 1e-6,
+             "unload_below": 0.1}
     on = MC(sharp).mu_min(net)
     off = MC({**sharp, "unload_below": 0.0}).mu_min(net)
     assert on.info["unloaded_moves"] > 0 and off.info["unloaded_moves"] == 0

@@ -574,7 +574,7 @@ class MonteCarloEstimator(StabilityEstimator):
         zero_force: float = Field(1e-9, ge=0.0, le=1e-6,
                                   description="contacts below this fraction of max f_n count as unloaded "
                                               "(zeroed in the certificate, as lp does)")
-        unload_below: float = Field(0.1, ge=0.0, le=1.0,
+        unload_below: float = Field(0.02, ge=0.0, le=1.0,
                                     description="unloading moves: a contact whose |f_n| and |f_t| fall below "
                                                 "this (forces of mean 1) is tried at exactly zero; 0 disables")
         restart_free: bool = Field(True, description="a restart does not redo at once the unloadings of the "
