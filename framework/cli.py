@@ -45,11 +45,11 @@ NAMED_QUERIES = {
                  "p.saddle_order AS m, p.z, p.q2, p.family FROM packings p JOIN experiments e "
                  "ON e.id = p.experiment_id WHERE e.name = :experiment ORDER BY p.id"),
     "families": ("distinct packings: how often each was found, phi_J, q2, m",
-                 "SELECT p.n, p.mu, p.family, COUNT(*) AS found, AVG(p.phi) AS phi_J, AVG(p.q2) AS q2, "
+                 "SELECT p.n, p.mu, p.family, COUNT(*) AS found, AVG(p.phi) AS \"phi_J\", AVG(p.q2) AS q2, "
                  "MIN(p.saddle_order) AS m, MIN(p.n_prime) AS n_prime, MIN(p.id) AS example_id "
                  "FROM packings p JOIN experiments e ON e.id = p.experiment_id "
                  "WHERE e.name = :experiment AND p.family IS NOT NULL "
-                 "GROUP BY p.n, p.mu, p.family ORDER BY p.n, p.mu, phi_J"),
+                 "GROUP BY p.n, p.mu, p.family ORDER BY p.n, p.mu, \"phi_J\""),
     "units": ("work units: key, seed, status, seconds, host",
               "SELECT u.key, u.seed, u.status, u.seconds, u.host FROM work_units u JOIN experiments e "
               "ON e.id = u.experiment_id WHERE e.name = :experiment ORDER BY u.id"),

@@ -183,3 +183,17 @@ def test_a_run_and_its_resume_give_the_serial_packings_on_postgres(pg_db, tmp_pa
     assert content(lite) == content(pg)
     with pg.sessions() as s:
         assert s.query(WorkUnit).count() == 4 and s.query(Experiment).count() == 1
+
+
+def test_named_queries_name_their_columns_as_written_on_every_backend(any_db):
+    """PostgreSQL folds unquoted names to lower case (phi_J -> phi_j): the named
+    queries quote the mixed-case ones, so both backends give the same columns."""
+    from framework.cli import NAMED_QUERIES
+
+    store = Store(any_db)
+    store.ensure_schema()
+    cols, _ = store.sql(NAMED_QUERIES["families"][1], {"experiment": "x"})
+    assert "phi_J" in cols
+    for name, (_, statement) in NAMED_QUERIES.items():
+        cols, rows = store.sql(statement, {"experiment": "x"})
+        assert rows == [] and cols == [c for c in cols if c], name
