@@ -12,6 +12,20 @@ Both handle a cell smaller than twice the largest contact distance (N = 4,
 or N = 6 at high packing fraction), where one pair can touch through two
 periodic images: after the minimum image, the other image along an axis is
 considered whenever it is closer than s.
+
+Speed (docs/performance.md, 'N = 6 frictionless trial'; every change gives
+the same doubles as before, the packings are identical bit for bit):
+
+* the minimum image ``dx - lx * rint(dx / lx)`` skips the division and the
+  rounding where the rounded quotient is certain (:func:`_minimum_image`);
+* :func:`forces_all_pairs` sums disk i's force in registers, in the order
+  the sums through ``F`` had;
+* reference counts: numba increfs and decrefs the argument arrays of a
+  function whose body it cannot prove free of them (here it could not, for
+  reasons of its pruning heuristics), six atomic operations per call that
+  cost a quarter of an N = 6 force call.  :func:`forces_all_pairs` allocates
+  nothing, so it is compiled with ``_nrt=False`` (no reference counting);
+  :func:`forces_cells` allocates its cell list and keeps them.
 """
 from __future__ import annotations
 
@@ -28,19 +42,43 @@ from plugins.contact_laws.cells import bin_disks
 
 
 @njit(cache=True, inline="always")
+def _spring(r2, s):
+    """``(|F| / r, V)`` of one overlapping image at squared distance r2 < s^2."""
+    r = np.sqrt(r2)
+    delta = 1.0 - r / s
+    return delta / (s * r), 0.5 * delta * delta
+
+
+@njit(cache=True, inline="always")
 def _pair(i, j, dx, dy, s, F):
     """Add the force of one overlapping image (dx, dy from i to j); return V."""
     r2 = dx * dx + dy * dy
     if r2 >= s * s:
         return 0.0
-    r = np.sqrt(r2)
-    delta = 1.0 - r / s
-    f = delta / (s * r)  # |F| / r
+    f, v = _spring(r2, s)
     F[i, 0] -= f * dx
     F[i, 1] -= f * dy
     F[j, 0] += f * dx
     F[j, 1] += f * dy
-    return 0.5 * delta * delta
+    return v
+
+
+@njit(cache=True, inline="always")
+def _minimum_image(dx, lx):
+    """``dx - lx * rint(dx / lx)``, the same double, without the division
+    where the rounded quotient is certain (the division and rounding were a
+    third of an N = 6 force call, docs/performance.md).
+
+    |dx| < 0.4999 lx: the quotient rounds to +-0 and the result is dx (the
+    ``+ 0.0`` makes -0.0 into +0.0 as ``dx - lx * -0.0`` does);
+    0.5001 lx < |dx| < 1.4999 lx: it rounds to +-1 and ``lx * 1.0`` is exact.
+    The margins of 1e-4 lx are far above the rounding of the products."""
+    a = abs(dx)
+    if a < 0.4999 * lx:
+        return dx + 0.0
+    if 0.5001 * lx < a < 1.4999 * lx:
+        return dx - lx if dx > 0.0 else dx + lx
+    return dx - lx * np.rint(dx / lx)
 
 
 @njit(cache=True, inline="always")
@@ -60,7 +98,7 @@ def _pair_images(i, j, dx, dy, s, lx, ly, F):
     return e
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _max(a):
     m = a[0]
     for x in a:
@@ -69,12 +107,14 @@ def _max(a):
     return m
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)  # no allocation: see "Reference counts" in the module docstring
 def forces_all_pairs(pos, diam, box, lp, F):
     n = pos.shape[0]
     lx = box[0]
     ly = box[1]
-    F[:, :] = 0.0
+    for i in range(n):
+        F[i, 0] = 0.0
+        F[i, 1] = 0.0
     e = 0.0
     # second images can touch only in a cell narrower than 2 max(s); the
     # check costs ~5x per pair, so it runs only where it is needed
@@ -83,16 +123,31 @@ def forces_all_pairs(pos, diam, box, lp, F):
         xi = pos[i, 0]
         yi = pos[i, 1]
         di = diam[i]
+        # i's force summed in registers, in the same order as through F
+        # (numba cannot tell that F[j] never aliases F[i])
+        fxi = F[i, 0]
+        fyi = F[i, 1]
         for j in range(i + 1, n):
-            dx = pos[j, 0] - xi
-            dy = pos[j, 1] - yi
-            dx -= lx * np.rint(dx / lx)
-            dy -= ly * np.rint(dy / ly)
+            dx = _minimum_image(pos[j, 0] - xi, lx)
+            dy = _minimum_image(pos[j, 1] - yi, ly)
             s = 0.5 * (di + diam[j])
             if small:
+                F[i, 0] = fxi
+                F[i, 1] = fyi
                 e += _pair_images(i, j, dx, dy, s, lx, ly, F)
-            elif dx * dx + dy * dy < s * s:
-                e += _pair(i, j, dx, dy, s, F)
+                fxi = F[i, 0]
+                fyi = F[i, 1]
+            else:
+                r2 = dx * dx + dy * dy
+                if r2 < s * s:
+                    f, v = _spring(r2, s)
+                    fxi -= f * dx
+                    fyi -= f * dy
+                    F[j, 0] += f * dx
+                    F[j, 1] += f * dy
+                    e += v
+        F[i, 0] = fxi
+        F[i, 1] = fyi
     return e
 
 
@@ -128,10 +183,8 @@ def forces_cells(pos, diam, box, lp, F):
                         oy = k - 2 if k < 4 else 1
                         j = head[((cx + ox) % ncx) * ncy + (cy + oy) % ncy]
                     while j >= 0:
-                        dx = pos[j, 0] - xi
-                        dy = pos[j, 1] - yi
-                        dx -= lx * np.rint(dx / lx)
-                        dy -= ly * np.rint(dy / ly)
+                        dx = _minimum_image(pos[j, 0] - xi, lx)
+                        dy = _minimum_image(pos[j, 1] - yi, ly)
                         s = 0.5 * (di + diam[j])
                         if i < j:
                             e += _pair(i, j, dx, dy, s, F)

@@ -185,26 +185,33 @@ class Jamming(Enumerator):
     name = "jamming"
     Params = JammingParams
 
-    def jam_one(self, task: EnumerationTask, rng: np.random.Generator) -> Packing:
-        p = self.params
+    def kernels(self, task: EnumerationTask) -> tuple:
+        """What every trial of ``task`` shares: the law that serves it, the
+        protocol loop bound to the minimizer's relax and the law's force
+        kernel (:func:`framework.jit.bind`), their parameter arrays and mu.
+        Worked out once per task, not once per trial (about 25 us of an
+        N = 6 trial's ~1 ms)."""
         law = task.law.uses()
         relax, mp = task.minimizer.kernel(law)
-        pos, box = initial_state(task.n, task.diameters, p.phi_start, rng)
         fk, lp = law.force_kernel(task.n, box_for_fraction(task.diameters, 0.95), task.diameters)
+        run = bind(jam_frictional if law.needs_rotation else jam, relax, fk)
+        return law, run, mp, lp, float(getattr(law.params, "mu", 0.0))
+
+    def jam_one(self, task: EnumerationTask, rng: np.random.Generator, kernels: tuple | None = None) -> Packing:
+        p = self.params
+        law, run, mp, lp, mu = kernels or self.kernels(task)
+        pos, box = initial_state(task.n, task.diameters, p.phi_start, rng)
         meta = {"window": [p.v_low, p.v_high]}
         if not law.needs_rotation:
-            status, e, cycles, steps = bind(jam, relax, fk)(pos, task.diameters, box, lp, mp, p.v_low,
-                                                            p.v_high, p.dphi, p.dphi_min, p.max_cycles)
-            packing = Packing(wrap(pos, box), task.diameters, box, energy=float(e),
-                              mu=float(getattr(law.params, "mu", 0.0)), meta=meta)
+            status, e, cycles, steps = run(pos, task.diameters, box, lp, mp, p.v_low, p.v_high, p.dphi,
+                                           p.dphi_min, p.max_cycles)
+            packing = Packing(wrap(pos, box), task.diameters, box, energy=float(e), mu=mu, meta=meta)
         else:
             theta = np.zeros(task.n)
             state = law.new_state(task.n)
-            status, e, cycles, steps = bind(jam_frictional, relax, fk)(
-                pos, theta, task.diameters, box, lp, state, mp, p.v_low, p.v_high, p.dphi,
-                p.dphi_min, p.max_cycles)
-            packing = Packing(wrap(pos, box), task.diameters, box, energy=float(e),
-                              mu=float(law.params.mu), angles=theta,
+            status, e, cycles, steps = run(pos, theta, task.diameters, box, lp, state, mp, p.v_low, p.v_high,
+                                           p.dphi, p.dphi_min, p.max_cycles)
+            packing = Packing(wrap(pos, box), task.diameters, box, energy=float(e), mu=mu, angles=theta,
                               history=law.history_of(state, pos, box), meta=meta)
             packing = packing.with_(contact_forces=law.contact_forces(packing))
         meta.update(status=STATUS[status], cycles=int(cycles), minimizer_steps=int(steps))
@@ -212,8 +219,9 @@ class Jamming(Enumerator):
 
     def generate(self, task: EnumerationTask) -> Iterator[Packing]:
         seeds = np.random.SeedSequence(task.seed).spawn(task.count)
+        kernels = self.kernels(task)
         for trial, ss in enumerate(seeds):
-            packing = self.jam_one(task, np.random.default_rng(ss))
+            packing = self.jam_one(task, np.random.default_rng(ss), kernels)
             packing.meta["trial"] = trial
             yield packing
 
