@@ -25,5 +25,9 @@ settings:
     set: [enumerator.params.v_low=1.0e-8, enumerator.params.v_high=2.0e-8]
   - label: "dphi 1e-2"
     set: [enumerator.params.dphi=1.0e-2]
+  - label: "damped MD (dt 0.1, gamma 0.3)"
+    set: [minimizer=damped_md]
+  - label: "20 trials -> 10"
+    set: [trials=10]
 compare: [n30.packings.phi_J, n30.packings.same_packing, n30.packings.same_m, n30.phi_mean, n30.z_mean]
 figures: [front]

@@ -5,7 +5,10 @@
 # accurate); every other one is compared with it, observable by observable
 # (phi_J, <z>, P_m, the rattler fraction per mu, mu_min, the fitted delta, the
 # predicted <z>) and partner by partner (the packing made from the same
-# initial state). Results: docs/tradeoffs.md.
+# initial state). Results: docs/tradeoffs.md. FIRE against damped MD is in
+# jamming_tradeoff.yaml (frictionless): with friction, damped MD (dt 0.1,
+# gamma 0.3) took 51 CPU s for one unit of 20 N = 24 packings at mu = 1 and
+# more than 14 CPU min for the next (FIRE: 1-2 s each).
 #   families run experiments/tradeoff_chain.yaml --executor process --workers 2
 name: tradeoff_chain
 kind: tradeoff
@@ -49,8 +52,6 @@ settings:
     set: [cs.enumerator.params.v_low=1.0e-8, cs.enumerator.params.v_high=2.0e-8]
   - label: "first dphi 1e-2"
     set: [cs.enumerator.params.dphi=1.0e-2]
-  - label: "damped MD (dt 0.1, gamma 0.3)"
-    set: [cs.minimizer=damped_md]
   - label: "20 trials per mu"
     set: [cs.trials=20]
   - label: "lp rtol 1e-4"
