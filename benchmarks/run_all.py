@@ -67,6 +67,7 @@ BENCHMARKS = [
           what="log L of the measured N' under the binomial and normal forms"),
     Bench("mc_vs_lp", ["--sets", "cs_n30:1.47:3", "--budgets", "1000x1", "10000x1"], [], database=True,
           db_form="path", what="monte_carlo against lp on stored packings, by budget"),
+    Bench("store_robustness", ["--repeats", "1"], [], what="kill -9 and resume, concurrent runs on one database"),
     Bench("spring_network_convergence", [], [], database=True, db_arg="", full_only=True,
           what="V_m(mu) and slopes as the spring network's knobs are refined"),
 ]
