@@ -48,7 +48,7 @@ def main(argv=None) -> int:
     df = db.sql("SELECT b.subject, b.setting, b.seconds, b.error, b.info FROM benchmarks b "
                 "JOIN experiments e ON e.id = b.experiment_id WHERE e.name = :n", {"n": args.experiment})
     by = defaultdict(lambda: defaultdict(list))
-    labels, seconds, defaults = {}, defaultdict(float), set()
+    labels, defaults = {}, set()
     stage_seconds = defaultdict(dict)
     for _, row in df.iterrows():
         st, info = row["setting"], row["info"]
@@ -58,14 +58,15 @@ def main(argv=None) -> int:
             defaults.add(k)
         by[row["subject"]][k].append(info)
         stage_seconds[k][row["subject"].split(".", 1)[0]] = row["seconds"]
-    for k, stages in stage_seconds.items():
-        seconds[k] = sum(stages.values())
+    stages = sorted({st for per in stage_seconds.values() for st in per}, key=lambda st: min(
+        i for i, s in enumerate(df["subject"]) if s.split(".", 1)[0] == st))
     subjects = args.subjects or sorted(by)
-    print("| setting | CPU s | " + " | ".join(subjects) + " |")
-    print("|---|---:|" + "---|" * len(subjects))
+    print("| setting | " + " | ".join(f"CPU s {st}" for st in stages) + " | " + " | ".join(subjects) + " |")
+    print("|---|" + "---:|" * len(stages) + "---|" * len(subjects))
     for k in sorted(labels):
         name = labels[k] + (" **(default)**" if k in defaults else "")
-        print(f"| {name} | {seconds[k]:.1f} | " + " | ".join(cell(s, by[s].get(k, [])) for s in subjects) + " |")
+        secs = " | ".join(f"{stage_seconds[k].get(st, float('nan')):.3g}" for st in stages)
+        print(f"| {name} | {secs} | " + " | ".join(cell(s, by[s].get(k, [])) for s in subjects) + " |")
     return 0
 
 

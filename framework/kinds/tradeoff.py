@@ -147,6 +147,15 @@ class TradeoffConfig(ExperimentConfig):
         return self
 
 
+def _original_names(parameters: str, stages) -> str:
+    """Parameters that name a stage (a prediction's ``fit``) name it as the base
+    does, so that settings compare at the same parameters."""
+    for orig, st in stages:
+        if st["name"] != orig:
+            parameters = parameters.replace(json.dumps(st["name"]), json.dumps(orig))
+    return parameters
+
+
 def _paired_packings(ref_rows, rows, ref_keys, keys, phi_tol):
     """Per-packing differences between partners (same unit key and trial: the
     same initial state): phi_J, N_c, m, and whether it is the same packing."""
@@ -270,9 +279,10 @@ class Tradeoff(ExperimentKind):
                 for orig, e in exps[k].items():
                     e0 = exps[0][orig]
                     rows = []
-                    ref = {(o.observable, o.parameters): o for o in store.observables(e0.id)}
+                    ref = {(o.observable, _original_names(o.parameters, plan[0])): o
+                           for o in store.observables(e0.id)}
                     for o in store.observables(e.id):
-                        r = ref.get((o.observable, o.parameters))
+                        r = ref.get((o.observable, _original_names(o.parameters, plan[k])))
                         if r is None:
                             continue
                         bias = o.value - r.value
