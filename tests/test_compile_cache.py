@@ -1,6 +1,9 @@
 """Kernel loops specialised per (minimizer, law) pair and cached across
 processes (framework/jit.py): the same packings as the uncached path, bit
-for bit, and nothing compiled in a fresh process with a warm cache."""
+for bit, and nothing compiled in a fresh process with a warm cache.  Also
+the other speed work of issue 15 (docs/performance.md): the default
+protocol still gives the packings of the code before it, and the opt-in
+``compress_floor`` the same families."""
 from __future__ import annotations
 
 import hashlib
@@ -19,7 +22,7 @@ from numba import njit
 
 from framework import jit
 from framework.interfaces import EnumerationTask
-from framework.packing import bidisperse_diameters, box_for_fraction
+from framework.packing import bidisperse_diameters, box_for_fraction, group_distinct, observe
 from plugins.contact_laws.cundall_strack import CundallStrack
 from plugins.contact_laws.frictionless import Frictionless, forces_all_pairs
 from plugins.enumerators.jamming import Jamming, initial_state, jam
@@ -80,6 +83,26 @@ def test_cached_path_gives_the_packings_of_the_uncached_path_bit_for_bit(name, m
 @pytest.mark.parametrize("name", sorted(CASES))
 def test_packings_are_those_of_the_code_before_issue_15(name):
     assert digest(packings(name)) == HEAD_5FFB67C[name]
+
+
+def test_compress_floor_below_v_low_is_the_default_protocol():
+    task = EnumerationTask(6, bidisperse_diameters(6), Frictionless(), Fire(), seed=9, count=10)
+    assert digest(Jamming({"compress_floor": 1e-17}).generate(task)) == digest(Jamming().generate(task))
+
+
+def test_compress_floor_ends_almost_every_seed_in_the_family_of_the_default_protocol():
+    """1e-7 changes the path before the first decompression only: every
+    trial still jams in the window, and on the same seeds the packings are
+    the same families (5000 trials: 99.8% of seeds, docs/performance.md;
+    here 200, and at most 2% may differ)."""
+    task = EnumerationTask(6, bidisperse_diameters(6), Frictionless(), Fire(), seed=2026, count=200)
+    default, floored = list(Jamming().generate(task)), list(Jamming({"compress_floor": 1e-7}).generate(task))
+    assert all(p.meta["status"] == "jammed" and 1e-16 < p.energy / 6 < 2e-16 for p in floored)
+    assert sum(p.meta["minimizer_steps"] for p in floored) < 0.85 * sum(p.meta["minimizer_steps"] for p in default)
+    obs = [observe(p, 3)[1] for p in default + floored]
+    labels = group_distinct(np.array([o.phi for o in obs]), [o.spectrum for o in obs],
+                            np.array([o.n_prime for o in obs]))
+    assert np.mean(labels[:200] == labels[200:]) >= 0.98
 
 
 def test_bind_gives_a_cached_dispatcher_for_the_shipped_kernels():

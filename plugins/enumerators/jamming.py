@@ -91,6 +91,23 @@ def jam(relax, force_kernel, pos, diam, box, lp, mp, v_low, v_high, dphi0, dphi_
 
     Returns (status, energy, cycles, total_minimizer_steps).
     """
+    return jam_floor(relax, force_kernel, pos, diam, box, lp, mp, v_low, v_high, dphi0, dphi_min, max_cycles,
+                     v_low)
+
+
+@njit(cache=False)  # takes kernel arguments; cached through framework.jit.bind
+def jam_floor(relax, force_kernel, pos, diam, box, lp, mp, v_low, v_high, dphi0, dphi_min, max_cycles,
+              compress_floor):
+    """:func:`jam` whose relaxations stop at V/N < ``compress_floor`` until
+    the first decompression, at V/N < ``v_low`` after it (the protocol's
+    ``compress_floor``; ``compress_floor = v_low`` is :func:`jam`).
+
+    Before the first decompression every state that is not over-jammed is
+    compressed, so a relaxation need only tell an unjammed state (V/N
+    falling through ``compress_floor``) from an over-jammed one.  A state
+    that would have converged with V/N between ``v_low`` and
+    ``compress_floor`` (jammed, barely over) is compressed once more and is
+    then over-jammed: the search turns one step later."""
     n = pos.shape[0]
     phi = disk_fraction(diam, box)
     dphi = dphi0
@@ -98,15 +115,19 @@ def jam(relax, force_kernel, pos, diam, box, lp, mp, v_low, v_high, dphi0, dphi_
     same = 0
     total = 0
     e = 0.0
+    floor = max(compress_floor, v_low)
     for cycle in range(max_cycles):
-        e, fmax, steps, code = relax(force_kernel, pos, diam, box, lp, mp, v_low)
+        e, fmax, steps, code = relax(force_kernel, pos, diam, box, lp, mp, floor)
         total += steps
         if code == 2:
             return NOT_CONVERGED, e, cycle + 1, total
         v = e / n
         if code == 0 and v_low < v < v_high:
             return JAMMED, e, cycle + 1, total
-        direction, dphi, same = next_step(v, v_low, direction, dphi, dphi0, 0, 0)
+        # below the floor: compress (with floor = v_low, v < v_low already)
+        direction, dphi, same = next_step(v if code != 1 else 0.0, v_low, direction, dphi, dphi0, 0, 0)
+        if direction < 0.0:
+            floor = v_low
         if dphi < dphi_min:
             return STEP_TOO_SMALL, e, cycle + 1, total
         phi = rescale(pos, box, phi, phi + direction * dphi)
@@ -165,6 +186,12 @@ class JammingParams(Params):
     v_high: float = Field(2e-16, gt=0.0, description="upper edge of the V/N window")
     dphi_min: float = Field(1e-15, gt=0.0, description="give up when the step falls below this")
     max_cycles: int = Field(100_000, ge=1, description="largest number of relaxations per trial")
+    compress_floor: float | None = Field(
+        None, gt=0.0, description="frictionless laws: until the first decompression a relaxation stops once "
+        "V/N < compress_floor, the state being compressed anyway (jamming.jam_floor); None: v_low, the "
+        "protocol of Gao et al. (below v_low it changes nothing). 1e-7 takes 22% fewer FIRE steps at N = 6; "
+        "N_s and the family frequencies stay the same and 99.8% of seeds end in the same family, but the "
+        "packings are not the same bit for bit (docs/performance.md). Laws with rotations ignore it")
 
     @model_validator(mode="after")
     def _window(self):
@@ -194,7 +221,7 @@ class Jamming(Enumerator):
         law = task.law.uses()
         relax, mp = task.minimizer.kernel(law)
         fk, lp = law.force_kernel(task.n, box_for_fraction(task.diameters, 0.95), task.diameters)
-        run = bind(jam_frictional if law.needs_rotation else jam, relax, fk)
+        run = bind(jam_frictional if law.needs_rotation else jam_floor, relax, fk)
         return law, run, mp, lp, float(getattr(law.params, "mu", 0.0))
 
     def jam_one(self, task: EnumerationTask, rng: np.random.Generator, kernels: tuple | None = None) -> Packing:
@@ -204,7 +231,8 @@ class Jamming(Enumerator):
         meta = {"window": [p.v_low, p.v_high]}
         if not law.needs_rotation:
             status, e, cycles, steps = run(pos, task.diameters, box, lp, mp, p.v_low, p.v_high, p.dphi,
-                                           p.dphi_min, p.max_cycles)
+                                           p.dphi_min, p.max_cycles,
+                                           p.v_low if p.compress_floor is None else p.compress_floor)
             packing = Packing(wrap(pos, box), task.diameters, box, energy=float(e), mu=mu, meta=meta)
         else:
             theta = np.zeros(task.n)
