@@ -44,7 +44,9 @@ fingerprint: a hash of numba's and Python's versions, of the generated
 source and of the source files of every numba function the loop reaches
 through module globals (the template, the bound functions and, transitively,
 what they call).  Editing any of them gives a new name and a fresh
-compilation; old modules are left behind (a few kB each).
+compilation; old modules are left behind (a few kB each).  A constant
+imported from a file that defines none of those functions is frozen into
+the compiled code unseen, as in numba's own cache.
 
 Races: several processes may generate the same module at once.  Each writes
 to its own temporary file and ``os.replace``s it into place; the contents are
