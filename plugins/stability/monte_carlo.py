@@ -73,8 +73,9 @@ number.
 
 Null space.  Dense: ``[A ; sum f_n]^T`` by a pivoted QR (rank from the
 diagonal of R, tolerance ``max(shape) eps |R_00|``), about 3-5x faster than
-the SVD; at N = 1024 (a 3000 x 4000 matrix) it takes tens of seconds once per
-packing on one core (see docs/stability.md).  ``max_unknowns`` refuses
+the SVD; the same QR gives ``f0`` (:func:`start_and_null_space`).  At
+N = 1024 (a 3000 x 4000 matrix) it takes 10-20 s once per packing on one
+core (see docs/stability.md).  ``max_unknowns`` refuses
 larger problems with a clear error instead of an hour-long factorisation.
 """
 from __future__ import annotations
@@ -536,15 +537,33 @@ def mc_search(f0, bt_full, n_moves, restarts, seed, step_start, step_min, expand
     return best, best_th, accepted, improved, n_opened
 
 
-def null_space_qr(aug: np.ndarray) -> np.ndarray:
-    """Orthonormal null-space basis (as rows) of a dense matrix by pivoted QR
-    of its transpose; diagonal entries of R below ``max(shape) eps |R_00|``
-    count as zero."""
-    q, r, _ = scipy.linalg.qr(aug.T, mode="full", pivoting=True)
+def _pivoted_qr(aug: np.ndarray):
+    """Pivoted QR of ``aug^T`` and its numerical rank (diagonal entries of R
+    below ``max(shape) eps |R_00|`` count as zero)."""
+    q, r, piv = scipy.linalg.qr(aug.T, mode="full", pivoting=True)
     diag = np.abs(np.diag(r))
     tol = max(aug.shape) * np.finfo(np.float64).eps * (diag[0] if diag.size else 0.0)
-    rank = int(np.sum(diag > tol))
+    return q, r, piv, int(np.sum(diag > tol))
+
+
+def null_space_qr(aug: np.ndarray) -> np.ndarray:
+    """Orthonormal null-space basis (as rows) of a dense matrix by pivoted QR
+    of its transpose."""
+    q, _, _, rank = _pivoted_qr(aug)
     return np.ascontiguousarray(q[:, rank:].T)
+
+
+def start_and_null_space(aug: np.ndarray, rhs: np.ndarray, target: np.ndarray):
+    """``(f0, basis rows)``: ``f0 = target + `` the minimum-norm correction with
+    ``aug f0 = rhs`` (from the same QR as the null space: ``aug[piv] = R^T Q^T``,
+    so the correction is ``Q_1 z`` with ``R_11^T z = (rhs - aug target)[piv]``),
+    and the null space of ``aug``.  At N = 1024 this saves the separate least
+    squares solve, 21 s of 34 s.  If ``rhs`` is not in the range of ``aug`` the
+    residual ``aug f0 - rhs`` shows it (the caller checks)."""
+    q, r, piv, rank = _pivoted_qr(aug)
+    b = (rhs - aug @ target)[piv]
+    z = scipy.linalg.solve_triangular(r[:rank, :rank], b[:rank], trans="T") if rank else np.zeros(0)
+    return target + q[:, :rank] @ z, np.ascontiguousarray(q[:, rank:].T)
 
 
 class MonteCarloEstimator(StabilityEstimator):
@@ -624,13 +643,11 @@ class MonteCarloEstimator(StabilityEstimator):
         aug = np.vstack([a, norm])
         rhs = np.zeros(aug.shape[0])
         rhs[-1] = float(k)
-        target = norm[0].copy()
-        f0 = target + scipy.linalg.lstsq(aug, rhs - aug @ target)[0]  # minimum-norm correction
+        f0, bt = start_and_null_space(aug, rhs, norm[0].copy())
         if np.max(np.abs(aug @ f0 - rhs)) > 1e-8 * k:
             return self.result(math.inf, np.zeros(n_all), np.zeros(n_all), "infeasible",
                                time.perf_counter() - t0, math.nan,
                                {"reason": "no balanced forces with sum f_n > 0 exist (least squares)"})
-        bt = null_space_qr(aug)
         t_basis = time.perf_counter() - t0
         info = {"null_dim": int(bt.shape[0]), "basis_seconds": t_basis}
 
