@@ -380,7 +380,9 @@ class Store:
         if not self.create:
             raise StoreError(f"database {self.url!r} was opened read-only")
         try:
-            with self.engine.begin() as conn:
+            # IMMEDIATE on SQLite: create_all reads before it writes, and two deferred
+            # transactions upgrading at once fail at once instead of waiting
+            with self.engine.connect().execution_options(families_write=True) as conn, conn.begin():
                 if self.backend == "postgresql":
                     conn.exec_driver_sql("SELECT pg_advisory_xact_lock(7262031)")
                 Base.metadata.create_all(conn)
