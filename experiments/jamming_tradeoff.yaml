@@ -31,3 +31,4 @@ settings:
     set: [trials=10]
 compare: [n30.packings.phi_J, n30.packings.same_packing, n30.packings.same_m, n30.phi_mean, n30.z_mean]
 figures: [front]
+figure_dir: docs

@@ -60,5 +60,7 @@ settings:
     set: [cs.minimizer.params.ftol=1.0e-7, "mm.estimators=[{name: monte_carlo, params: {n_moves: 1000}}]"]   # the reference packings
   - label: "Monte Carlo 2e4 moves (its default)"
     set: [cs.minimizer.params.ftol=1.0e-7, "mm.estimators=[monte_carlo]"]   # the reference packings
+compare: [cs.packings.phi_J, cs.packings.same_m, cs.z_mean, cs.P_m, cs.rattler_fraction, mm.mu_min.relative,
+          fit.fit/delta_at_mu, z.z_predicted, cs.phi_mean]
 figures: [front]
 figure_dir: docs

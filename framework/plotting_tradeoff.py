@@ -75,7 +75,9 @@ def front(store, experiment, cfg, path):
     for ax, subject in zip(axes.flat, subjects):
         ref = table[subject].get(0)
         if ref is not None:
-            ax.axvline(ref[0], color="0.6", lw=1, ls=":", label=f"reference: {labels.get(0, 0)}")
+            name = str(labels.get(0, 0))
+            ax.axvline(ref[0], color="0.6", lw=1, ls=":",
+                       label=name if name.lower().startswith("reference") else f"reference: {name}")
         values = [v for k, (_, e, st) in table[subject].items() if k for v in (e, st) if v > 0]
         # an error of exactly 0 (the same packings, the same counts) sits on the floor, marked
         floor = min(values) / 10 if values else 1e-6
