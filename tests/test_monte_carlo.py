@@ -182,7 +182,7 @@ def test_closed_form_without_freedom():
 def test_cundall_strack_packings_never_inf_and_never_below_lp(mu):
     # 6 N = 30 packings per mu (other seeds than the frozen ones): a checked
     # certificate, never inf, never below lp.  At mu = 1 (null spaces of 0-2
-    # dimensions) the default budget is within 2 % of lp (measured <= 1.3e-2); at
+    # dimensions) the default budget reaches lp (measured <= 6.0e-5 relative); at
     # mu = 0.1 (10-15 dimensions) it is not (measured up to +0.40: the
     # budget table in docs/stability.md), so only the certificate is asserted there
     for trial in range(6):
@@ -193,7 +193,7 @@ def test_cundall_strack_packings_never_inf_and_never_below_lp(mu):
         mu_mc = checked(r, net)
         not_below_lp(mu_mc, exact)
         if mu == 1.0:
-            assert mu_mc <= exact.mu_min * (1 + 2e-2)
+            assert mu_mc <= exact.mu_min * (1 + 1e-3)
 
 
 @pytest.mark.slow
@@ -217,10 +217,11 @@ def test_never_below_lp(networks30):
 
 
 # measured relative errors (mu_mc - mu_lp) / mu_lp at 4 restarts x 25000 moves, seed 0,
-# default schedule: m = 1: 0.984 (the search stays on a wrong set of unloaded contacts
-# here whatever the budget), m = 2: 0.00436, m = 4: 8.8e-5; the bounds are those numbers
-# rounded up, so a regression of the search fails the test
-MC_BOUND = {1: 1.0, 2: 0.01, 4: 1e-3}
+# default schedule: m = 1: 1.04 (the search stays on a wrong set of unloaded contacts
+# here whatever the budget), m = 2: 0.00624, m = 4: 0.146 (8.8e-5 with unloading from
+# the first move, unload_after = 0: the default is tuned on Cundall-Strack packings,
+# not on these); the bounds are those numbers rounded up, so a regression fails the test
+MC_BOUND = {1: 1.1, 2: 0.01, 4: 0.2}
 
 
 @pytest.mark.parametrize("m", [1, 2, 4])
@@ -236,11 +237,12 @@ def test_error_at_a_large_budget(networks30, m):
 def test_unloading_moves_reach_the_optimum(networks30):
     # m = 4: the optimum leaves 9 contacts unloaded (two of them a pair whose ratio is
     # fixed by geometry at 0.45 whenever loaded); with unloading moves 4 x 25000 moves
-    # reach lp (measured 8.8e-5), without them (unload_below = 0) the search stops at
-    # +94 % (a random move never makes a force exactly zero)
+    # reach lp (measured 8.8e-5, unloading from the first move on: unload_after = 0),
+    # without them (unload_below = 0) the search stops at +94 % (a random move never
+    # makes a force exactly zero)
     net = networks30[4]
     exact = LP().mu_min(net).mu_min
-    budget = {"n_moves": 25000, "restarts": 4}
+    budget = {"n_moves": 25000, "restarts": 4, "unload_after": 0.0}
     on = MC(budget).mu_min(net)
     off = MC({**budget, "unload_below": 0.0}).mu_min(net)
     assert on.info["unloaded_moves"] > 0 and off.info["unloaded_moves"] == 0
@@ -331,7 +333,7 @@ def test_long_runs_stay_balanced(frozen):
     pn = np.ascontiguousarray(bt[:, :k].T @ bt)
     start, _, _ = mc_module.mc_feasible(f0, bt, pn, 100000, 0, 0.3, 1e-12, 1.5, 0.5, 1e-4)
     best, th, *_ = mc_module.mc_search(start, bt, 250000, 1, 0, 0.3, 1e-12, 1.5, 100.0, 1e5, True, 0.3, 0.1,
-                                       1e-9, 0.1, 0.3, 1e-4, np.zeros((0, 0)), 0.5, True)
+                                       1e-9, 0.1, 0.3, 1e-4, np.zeros((0, 0)), 0.5, True, 0)
     assert np.max(np.abs(aug @ best - rhs)) <= 1e-12 * k
     exact = LP().mu_min(net).mu_min
     assert math.tan(th) == pytest.approx(exact, rel=1e-3)

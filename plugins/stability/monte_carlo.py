@@ -33,11 +33,15 @@ negative forces: mu_min = inf for 3 of 40 stored N = 30 packings at
 mu = 1.47 that lp proves stable (docs/stability.md).
 
 Phase 2, the search (:func:`mc_search`), from the feasible start.
-* Unloading moves: after an accepted move, the weakest contact with |f_n|
-  and |f_t| below ``unload_below`` (forces of mean 1) is proposed at exactly
-  zero (the smallest null-space change that does it); if accepted, the
-  basis is rotated (a Householder reflection per column) so that it stays
-  zero.  An unloading that would remove the last free direction is scored
+* Unloading moves: after an accepted move, from ``unload_after`` = 1/4 of
+  each restart on, the weakest contact with |f_n| and |f_t| below
+  ``unload_below`` = 0.02 (forces of mean 1) is proposed at exactly zero (the
+  smallest null-space change that does it); if accepted, the basis is rotated
+  (a Householder reflection per column) so that it stays zero.  An unloaded
+  contact is a cone apex of the feasible set: from there random moves seldom
+  find the narrow descent directions, so unloading a contact the optimum
+  loads stalls the search; hence the small threshold and no unloading while
+  the surrogate is still loose (both measured in docs/stability.md).  An unloading that would remove the last free direction is scored
   as a candidate (it can become the best state) but never committed, so the
   search never freezes.  Restarts return to the full basis from the best
   forces so far, without redoing its unloadings at once (``restart_free``),
@@ -347,7 +351,7 @@ def _drops(bt, d_act, c, k):
 @numba.njit(cache=True)
 def mc_search(f0, bt_full, n_moves, restarts, seed, step_start, step_min, expand,
               sharpness_start, sharpness_end, use_lse, path_fraction, path_memory, zero_force,
-              open_below, gap_start, gap_end, p_full, targeted_fraction, restart_free):
+              open_below, gap_start, gap_end, p_full, targeted_fraction, restart_free, unload_from):
     """Phase 2: null-space random search for the smallest max |f_t|/f_n, from
     a feasible ``f0`` (every loaded f_n > 0).
 
@@ -484,7 +488,7 @@ def mc_search(f0, bt_full, n_moves, restarts, seed, step_start, step_min, expand
                 best_th = th
                 improved += 1
                 cphi, sphi, s_cur = _retarget(cur, zero, best_th, gap, beta, use_lse, zero_force, trial)
-            if not moved or open_below <= 0.0:
+            if not moved or open_below <= 0.0 or i < unload_from:
                 continue
             # unloading move: the weakest contact, if nearly unloaded, is set exactly to
             # zero and the null space restricted to keep it there (accepted like a move)
@@ -596,6 +600,8 @@ class MonteCarloEstimator(StabilityEstimator):
         unload_below: float = Field(0.02, ge=0.0, le=1.0,
                                     description="unloading moves: a contact whose |f_n| and |f_t| fall below "
                                                 "this (forces of mean 1) is tried at exactly zero; 0 disables")
+        unload_after: float = Field(0.25, ge=0.0, le=1.0,
+                                    description="no unloading moves in this first fraction of each restart")
         restart_free: bool = Field(True, description="a restart does not redo at once the unloadings of the "
                                                   "best state it starts from (their forces may come back)")
         target_gap_start: float = Field(0.3, gt=0.0, lt=1.0,
@@ -682,7 +688,7 @@ class MonteCarloEstimator(StabilityEstimator):
             start, bt, p.n_moves, p.restarts, p.seed, p.step_start, p.step_min, p.expand,
             p.sharpness_start, p.sharpness_end, p.surrogate == "lse", p.path_fraction, p.path_memory,
             p.zero_force, p.unload_below, p.target_gap_start, p.target_gap_end, pm, p.targeted_fraction,
-            p.restart_free)
+            p.restart_free, int(p.unload_after * p.n_moves))
         info.update(accepted=int(accepted), improved=int(improved), unloaded_moves=int(n_opened),
                     moves=p.n_moves * p.restarts)
 
