@@ -237,6 +237,23 @@ def test_non_finite_plugin_parameters_need_a_field_that_takes_inf():
     assert cfg.contact_law.params["cap"] == float("inf")
 
 
+def _leaves(x, path=()):
+    if isinstance(x, dict):
+        for k, v in x.items():
+            yield from _leaves(v, path + (k,))
+    elif isinstance(x, list):
+        for k, v in enumerate(x):
+            yield from _leaves(v, path + (k,))
+    else:
+        yield path, x
+
+
+def _get(x, path):
+    for k in path:
+        x = x[k]
+    return x
+
+
 def test_the_json_form_is_strict_json_and_parses_back_to_the_same_config():
     """inf in a typed field, in a plugin parameter and inside a pipeline stage:
     the dump holds "Infinity" (never a bare token, never null) and parses back
@@ -254,7 +271,10 @@ def test_the_json_form_is_strict_json_and_parses_back_to_the_same_config():
         cfg = _parse(data, reg)
         dumped = cfg.model_dump(mode="json")
         text = json.dumps(dumped, allow_nan=False)           # strict JSON: PostgreSQL takes it
-        assert "Infinity" in text and "null" not in text.replace('"status": null', "")
+        assert "Infinity" in text
+        # null only where a field's value is None (e.g. an unset optional knob), never for inf
+        nulls = [k for k, v in _leaves(dumped) if v is None]
+        assert all(_get(cfg.model_dump(), k) is None for k in nulls), nulls
         assert canonical_json(cfg) == json.dumps(dumped, sort_keys=True)
         again = _parse(json.loads(text), reg)
         assert again == cfg and again.config_hash() == cfg.config_hash()
