@@ -238,8 +238,9 @@ def _finalize(kind, store, exp, cfg, figures):
         raise
     with store.transaction() as s:
         row = s.get(Experiment, exp.id)
+        # experiments.code_version stays the code that started the run; each unit
+        # records the code that computed it (a run resumed by newer code is mixed)
         row.status, row.finished, row.summary, row.owner, row.heartbeat = "done", utcnow(), summary, None, None
-        row.code_version = code_version()
         exp = row
     return exp
 

@@ -134,6 +134,7 @@ class WorkUnit(Base):
     seconds: Mapped[float | None] = mapped_column(Float, nullable=True)      # computing, compilation excluded
     compile_seconds: Mapped[float | None] = mapped_column(Float, nullable=True)  # numba compilation/cache loads
     cpu_seconds: Mapped[float | None] = mapped_column(Float, nullable=True)      # CPU time, compilation excluded
+    code_version: Mapped[str | None] = mapped_column(String(120), nullable=True)  # the code that computed it
     host: Mapped[str] = mapped_column(String(300))
     finished: Mapped[str | None] = mapped_column(String(40), nullable=True)
     # the process that claimed the unit ("host:pid") and its last sign of life (epoch s)
@@ -508,6 +509,9 @@ class Store:
                 return False
             row.status, row.seconds, row.finished, row.heartbeat = "done", seconds, utcnow(), None
             row.compile_seconds, row.cpu_seconds = compile_seconds, cpu_seconds
+            from framework.version import code_version
+
+            row.code_version = code_version()
             s.flush()
             persist(s, row)
             return True
