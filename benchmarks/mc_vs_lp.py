@@ -7,8 +7,9 @@ here with the repo's jamming enumerator (a few, cached as .npz).
         [--budgets 20000x1 25000x4 100000x4 ...] [--make N:MU:SEEDS] [--cache DIR] [--inf-check 50]
 
 A set ``NAME:MU:COUNT`` is the first COUNT jammed packings (by id) of
-experiment NAME at friction MU in the database; ``npz:N:MU`` reads every
-cached ``cs_n{N}_mu{MU}_s*.npz`` in ``--cache`` (made by ``--make N:MU:1,2,3``:
+experiment NAME at friction MU in the database; ``npz:N:MU[:COUNT or FROM-TO]``
+reads the cached ``cs_n{N}_mu{MU}_s*.npz`` in ``--cache`` (sorted by name; made
+by ``--make N:MU:1,2,3``:
 the jamming enumerator with Cundall-Strack, FIRE, phi_start 0.75 to skip the
 dilute compression, the V/N window 1e-16..2e-16 of the ensembles).
 Networks are built from positions, diameters and box with the frictional
@@ -216,9 +217,12 @@ def main(argv=None):
           "max err | within 1% | inf | lp fallback | below lp | mc s (QR cached) |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for spec in args.sets:
-        kind, a, b = spec.split(":")
+        kind, a, b, *count = spec.split(":")
         if kind == "npz":
             nets = cached(args.cache, int(a), float(b))
+            if count:
+                lo, _, hi = count[0].partition("-")
+                nets = nets[int(lo):int(hi)] if hi else nets[:int(lo)]
         else:
             nets = stored(args.db, kind, float(a), int(b))
         if not nets:

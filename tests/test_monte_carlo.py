@@ -133,6 +133,24 @@ def test_unloading_that_would_freeze_the_search_is_never_committed(frozen):
     checked(r, net)
 
 
+def test_contacts_zero_in_every_balanced_state_are_pinned(networks30):
+    # m = 7 (seed 3): 18 contacts carry no force in any balanced state, so no state
+    # has every f_n > 0: the walk cannot succeed and the cone LP's G is exactly 0; its
+    # vertex sits on the cone's edge at mu = start_mu = 1e3 and every move makes a zero
+    # contact negative (the search stayed at 1000.0; before the phase-1 rework: inf).
+    # The most-positive LP start pins the 18, and the search runs (measured +8.0 % at
+    # the default budget, 1.4e-4 at 4 x 25000 moves against lp's 2.4606)
+    net = order_m_network(network(jammed_onset_packing(30, 0), 3), 7, seed=3, min_contacts=2)
+    exact = LP().mu_min(net)
+    r = MC({"feasibility_moves": 0}).mu_min(net)
+    assert r.info["start"] == "lp" and r.info["pinned"] == 18
+    mu = checked(r, net)
+    not_below_lp(mu, exact)
+    assert mu <= 1.1 * exact.mu_min
+    zero = np.flatnonzero(exact.f_n[net.backbone] == 0.0)
+    assert zero.size == 18 and np.all(r.f_n[net.backbone][zero] == 0.0)
+
+
 # ---------------------------------------------------------------- infeasible
 def _apex(p, q, rp, rq, side):
     """The point at distance rp from p and rq from q, left (side 1) or right (-1) of p -> q."""
@@ -333,7 +351,8 @@ def test_long_runs_stay_balanced(frozen):
     pn = np.ascontiguousarray(bt[:, :k].T @ bt)
     start, _, _ = mc_module.mc_feasible(f0, bt, pn, 100000, 0, 0.3, 1e-12, 1.5, 0.5, 1e-4)
     best, th, *_ = mc_module.mc_search(start, bt, 250000, 1, 0, 0.3, 1e-12, 1.5, 100.0, 1e5, True, 0.3, 0.1,
-                                       1e-9, 0.1, 0.3, 1e-4, np.zeros((0, 0)), 0.5, True, 0)
+                                       1e-9, 0.1, 0.3, 1e-4, np.zeros((0, 0)), 0.5, True, 0,
+                                       np.zeros(k, dtype=bool))
     assert np.max(np.abs(aug @ best - rhs)) <= 1e-12 * k
     exact = LP().mu_min(net).mu_min
     assert math.tan(th) == pytest.approx(exact, rel=1e-3)

@@ -18,7 +18,12 @@ onto ``f_n,c = margin`` of the weakest contact (the balanced change closest to
 changing that f_n alone; Agmon-Motzkin with a random relaxation factor).  If
 the walk fails within ``feasibility_moves``, the start is one cone LP
 ``G(phi)`` (:mod:`plugins.stability.cone_lp`) at ``mu = start_mu`` = 1e3:
-forces that nearly maximise the smallest f_n.  The paper's method needs some
+forces that nearly maximise the smallest f_n.  If that LP's value is 0 (no
+state has every f_n > 0: some contacts carry no force in any balanced state),
+the start is instead the LP maximising ``sum_c min(f_n,c, 1)``, and the
+contacts still at zero there are pinned at zero for the whole search (a
+vertex on the cone's edge with zero contacts that every move would make
+negative froze the search at mu = start_mu).  The paper's method needs some
 balanced start; the Monte Carlo character is kept where it matters, in the
 minimisation of max |f_t|/f_n.  The LP is also the proof: HiGHS infeasible, or
 ``G(pi/2) = -max min f_n > 0``, means no balanced state with every f_n >= 0
@@ -105,6 +110,9 @@ PATH_PRECISION = 1e-6
 #: the current state is projected back onto the balanced states every
 #: max(PROJECT_EVERY, null dimension) moves (O(d n) each: O(n) per move amortised)
 PROJECT_EVERY = 1000
+#: LP start: G(phi) above -PIN_BELOW counts as 0 (no state with every f_n > 0), and
+#: contacts with f_n <= PIN_BELOW in the most-positive LP forces are pinned at zero
+PIN_BELOW = 1e-8
 
 
 @numba.njit(cache=True)
@@ -337,6 +345,26 @@ def _project(x, f0, bt):
 
 
 @numba.njit(cache=True)
+def _restrict(bt, d_act, c, k, pm, targeted):
+    """Rotate the active basis rows so that contact c's two columns vanish on
+    the first rows (a Householder reflection per column that has any weight),
+    downdate the projector ``pm`` when targeted moves use it; returns the new
+    number of active rows."""
+    for dcol in (c, k + c):
+        if d_act == 0:
+            break
+        nrm = 0.0
+        for r in range(d_act):
+            nrm += bt[r, dcol] ** 2
+        if nrm > 1e-24:
+            _householder_drop(bt, d_act, dcol)
+            if targeted:
+                _downdate(pm, bt[d_act - 1])
+            d_act -= 1
+    return d_act
+
+
+@numba.njit(cache=True)
 def _drops(bt, d_act, c, k):
     """How many basis rows an unloading of contact c removes: the rank of
     the columns (c, k + c) of the active rows (0, 1 or 2)."""
@@ -351,7 +379,8 @@ def _drops(bt, d_act, c, k):
 @numba.njit(cache=True)
 def mc_search(f0, bt_full, n_moves, restarts, seed, step_start, step_min, expand,
               sharpness_start, sharpness_end, use_lse, path_fraction, path_memory, zero_force,
-              open_below, gap_start, gap_end, p_full, targeted_fraction, restart_free, unload_from):
+              open_below, gap_start, gap_end, p_full, targeted_fraction, restart_free, unload_from,
+              pinned):
     """Phase 2: null-space random search for the smallest max |f_t|/f_n, from
     a feasible ``f0`` (every loaded f_n > 0).
 
@@ -407,6 +436,14 @@ def mc_search(f0, bt_full, n_moves, restarts, seed, step_start, step_min, expand
             # zero are not unloaded again at once (only after their force halves)
             for c in range(k):
                 last_try[c] = max(abs(cur[c]), abs(cur[k + c]))
+        # pinned contacts (zero in every balanced state, as far as the LP start can
+        # tell) stay unloaded in every restart
+        for c in range(k):
+            if pinned[c]:
+                cur[c] = 0.0
+                cur[k + c] = 0.0
+                opened[c] = True
+                d_act = _restrict(bt, d_act, c, k, pm, targeted)
         for j in range(d):
             sigma[j] = step_start
         sigma_path = step_start
@@ -522,17 +559,7 @@ def mc_search(f0, bt_full, n_moves, restarts, seed, step_start, step_min, expand
             s_cur = s_new
             opened[c] = True
             n_opened += 1
-            for dcol in (c, k + c):
-                if d_act == 0:
-                    break
-                nrm = 0.0
-                for r in range(d_act):
-                    nrm += bt[r, dcol] ** 2
-                if nrm > 1e-24:
-                    _householder_drop(bt, d_act, dcol)
-                    if targeted:
-                        _downdate(pm, bt[d_act - 1])
-                    d_act -= 1
+            d_act = _restrict(bt, d_act, c, k, pm, targeted)
             path[:] = 0.0
             path_norm = 0.0
             path_mass = 0.0
@@ -659,6 +686,7 @@ class MonteCarloEstimator(StabilityEstimator):
 
         # phase 1: a feasible start (every f_n >= feasible_margin, or the LP's)
         start, how, walk_moves = f0, "least_squares", 0
+        pinned = np.zeros(k, dtype=np.bool_)
         if float(np.min(f0[:k])) < p.feasible_margin:
             how = None
             if bt.shape[0] > 0 and p.feasibility_moves > 0:
@@ -670,7 +698,7 @@ class MonteCarloEstimator(StabilityEstimator):
                 if fmin >= p.feasible_margin:
                     start, how = f1, "walk"
             if how is None:
-                verdict, f_lp, lp_info = self._lp_start(prob)
+                verdict, f_lp, pinned, lp_info = self._lp_start(prob)
                 info.update(lp_info)
                 if verdict == "infeasible":
                     info.update(start="lp", feasibility_moves_used=int(walk_moves))
@@ -688,7 +716,7 @@ class MonteCarloEstimator(StabilityEstimator):
             start, bt, p.n_moves, p.restarts, p.seed, p.step_start, p.step_min, p.expand,
             p.sharpness_start, p.sharpness_end, p.surrogate == "lse", p.path_fraction, p.path_memory,
             p.zero_force, p.unload_below, p.target_gap_start, p.target_gap_end, pm, p.targeted_fraction,
-            p.restart_free, int(p.unload_after * p.n_moves))
+            p.restart_free, int(p.unload_after * p.n_moves), pinned)
         info.update(accepted=int(accepted), improved=int(improved), unloaded_moves=int(n_opened),
                     moves=p.n_moves * p.restarts)
 
@@ -723,33 +751,81 @@ class MonteCarloEstimator(StabilityEstimator):
     def _lp_start(self, prob):
         """The cone LP ``G(phi)`` (:mod:`plugins.stability.cone_lp`) at
         ``phi = atan(start_mu)``: forces with ``|f_t| <= start_mu f_n`` that
-        maximise, nearly, the smallest f_n.  Returns ``(verdict, forces,
+        maximise, nearly, the smallest f_n.  Returns ``(verdict, forces, pinned,
         info)``; verdict "feasible" (forces repaired, a checked start),
         "infeasible" (HiGHS finds no balanced forces with f_n >= 0, or
         ``G(pi/2) = -max min f_n > 0``: every balanced state has an f_n < 0;
         a proof to the LP tolerance) or "undecided" (the network needs more
         than ``start_mu``, or the LP forces do not repair into a
-        certificate)."""
+        certificate).
+
+        ``G = 0`` means no state has every f_n > 0: some contacts carry no
+        force in any balanced state (seen at N = 1024, mu = 0.1, where a
+        contact that geometry counts barely touches).  Its vertex solution
+        then sits on the cone's edge (ratio start_mu) and every move makes a
+        zero contact negative, so the search cannot leave it.  Then the start
+        is :meth:`_most_positive` instead, and the contacts still at zero
+        there are ``pinned``: held at zero by the search in every restart."""
         from plugins.stability.cone_lp import LinprogConeModel
 
         tol = self.LP_TOLERANCE
+        k = prob.k
+        pinned = np.zeros(k, dtype=np.bool_)
         model = LinprogConeModel(prob, tol)
         sol = model.solve(math.atan(self.params.start_mu))
         if sol is None:
-            return "infeasible", None, {"lp_start": "no balanced forces with f_n >= 0 (HiGHS: infeasible)"}
+            return "infeasible", None, pinned, {"lp_start": "no balanced forces with f_n >= 0 (HiGHS: infeasible)"}
         if sol.value > tol:
             top = model.solve(0.5 * math.pi)
             if top is None or top.value > tol:
                 value = math.nan if top is None else top.value
-                return "infeasible", None, {"lp_start": f"every balanced state has an f_n < 0 "
-                                                        f"(G(pi/2) = {value:.3g})"}
-            return "undecided", None, {"lp_start": f"needs mu > start_mu = {self.params.start_mu:g} "
-                                                   f"(G = {sol.value:.3g})"}
-        f = repair_certificate(prob, sol.forces, self.params.zero_force)
+                return "infeasible", None, pinned, {"lp_start": f"every balanced state has an f_n < 0 "
+                                                                f"(G(pi/2) = {value:.3g})"}
+            return "undecided", None, pinned, {"lp_start": f"needs mu > start_mu = {self.params.start_mu:g} "
+                                                           f"(G = {sol.value:.3g})"}
+        info = {"lp_start": f"G = {sol.value:.3g} at mu = {self.params.start_mu:g}"}
+        f = sol.forces
+        if sol.value > -PIN_BELOW:
+            g = self._most_positive(prob)
+            if g is not None:
+                f = g
+                pinned = f[:k] <= PIN_BELOW
+                f[:k][pinned] = 0.0
+                f[k:][pinned] = 0.0
+                info["pinned"] = int(pinned.sum())
+        f = repair_certificate(prob, f, self.params.zero_force)
         fn, ft = prob.split(f)
-        if not (np.min(f[:prob.k]) >= 0.0 and math.isfinite(friction_ratio(fn, ft))):
-            return "undecided", None, {"lp_start": "LP forces did not repair into a certificate"}
-        return "feasible", f, {"lp_start": f"G = {sol.value:.3g} at mu = {self.params.start_mu:g}"}
+        if not (np.min(f[:k]) >= 0.0 and math.isfinite(friction_ratio(fn, ft))):
+            return "undecided", None, pinned, {"lp_start": "LP forces did not repair into a certificate"}
+        return "feasible", f, pinned, info
+
+    def _most_positive(self, prob):
+        """Balanced forces with ``|f_t| <= start_mu f_n`` and mean f_n 1 that
+        maximise ``sum_c min(f_n,c, 1)`` (one LP, HiGHS): positive on every
+        contact that can carry force, as far as one vertex shows; ``None`` if
+        HiGHS fails."""
+        import scipy.sparse as sp
+        from scipy.optimize import linprog
+
+        k = prob.k
+        mu = self.params.start_mu
+        eye = sp.identity(k, format="csr")
+        zero = sp.csr_matrix((k, k))
+        # columns [f_n | f_t | s]: s <= f_n, +-f_t <= mu f_n, 0 <= s <= 1
+        a_ub = sp.vstack([sp.hstack([-eye, zero, eye]), sp.hstack([-mu * eye, eye, zero]),
+                          sp.hstack([-mu * eye, -eye, zero])]).tocsc()
+        a_eq = sp.vstack([sp.hstack([prob.matrix, sp.csr_matrix((prob.matrix.shape[0], k))]),
+                          sp.hstack([sp.csr_matrix(np.ones((1, k))), sp.csr_matrix((1, 2 * k))])]).tocsc()
+        b_eq = np.zeros(a_eq.shape[0])
+        b_eq[-1] = float(k)
+        c = np.concatenate([np.zeros(2 * k), -np.ones(k)])
+        bounds = [(0.0, None)] * k + [(None, None)] * k + [(0.0, 1.0)] * k
+        tol = self.LP_TOLERANCE
+        res = linprog(c, A_ub=a_ub, b_ub=np.zeros(3 * k), A_eq=a_eq, b_eq=b_eq, bounds=bounds, method="highs",
+                      options=dict(primal_feasibility_tolerance=tol, dual_feasibility_tolerance=tol, disp=False))
+        if res.status != 0:
+            return None
+        return np.array(res.x[:2 * k])
 
     def _lp_fallback(self, network, t0, info):
         """The exact lp's answer, for a network the search could not start on."""
