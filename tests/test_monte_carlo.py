@@ -217,13 +217,24 @@ def test_cundall_strack_packings_never_inf_and_never_below_lp(mu):
 @pytest.mark.slow
 def test_cundall_strack_packings_many():
     # 40 N = 30 packings at each of mu = 0.01, 0.1, 1, 10: no inf, every value a checked
-    # certificate not below lp
+    # certificate not below lp. A trial the enumerator gives up on (status max_cycles:
+    # the protocol's own outcome, stored as such and never given to an estimator) is
+    # left out; nearly all jam.
+    jammed = 0
     for mu in (0.01, 0.1, 1.0, 10.0):
         for trial in range(40):
-            net = ContactNetwork.from_packing(cs_packing(30, mu, 11, trial, count=40), 2)
+            task = EnumerationTask(n=30, diameters=bidisperse_diameters(30), law=CundallStrack({"mu": mu}),
+                                   minimizer=Fire(), seed=11, count=40)
+            rng = np.random.default_rng(np.random.SeedSequence(11).spawn(40)[trial])
+            p = Jamming().jam_one(task, rng)
+            if p.meta["status"] != "jammed":
+                continue
+            jammed += 1
+            net = ContactNetwork.from_packing(p, 2)
             exact = LP().mu_min(net)
             r = MC().mu_min(net)
             not_below_lp(checked(r, net), exact)
+    assert jammed >= 150
 
 
 # ------------------------------------------------------ self-made networks
