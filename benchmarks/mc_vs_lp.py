@@ -55,17 +55,20 @@ from plugins.stability.lp import LPEstimator  # noqa: E402
 from plugins.stability.monte_carlo import MonteCarloEstimator  # noqa: E402
 
 _BASES: dict = {}
+_QR_SECONDS = [0.0]   # spent on cache misses, subtracted from the seconds of the call
 _qr = mc_module.start_and_null_space
 
 
 def _cached_qr(aug, rhs, target):
     """The start and null-space basis once per packing (the same matrix at
-    every budget): at N = 1024 the QR costs 10-20 s, the search at small
-    budgets less.  ``mc s`` then shows the rest; ``basis s`` is the QR alone."""
+    every budget): at N = 1024 the QR costs 4-8 s, the search at small
+    budgets little more.  ``mc s`` is the rest (the QR subtracted where it ran);
+    ``basis s`` is the QR alone."""
     key = (aug.shape, hash(aug.tobytes()), hash(rhs.tobytes()), hash(target.tobytes()))
     if key not in _BASES:
         t = time.perf_counter()
         _BASES[key] = (_qr(aug, rhs, target), time.perf_counter() - t)
+        _QR_SECONDS[0] += _BASES[key][1]
     f0, bt = _BASES[key][0]
     return f0.copy(), bt.copy()
 
@@ -152,10 +155,11 @@ def run_set(label: str, nets, budgets, seed: int):
         est = MonteCarloEstimator({"n_moves": moves, "restarts": restarts, "seed": seed})
         errs, secs, n_inf, n_fb, below = [], [], 0, 0, 0
         for (name, net), ref in zip(nets, refs):
+            spent = _QR_SECONDS[0]
             r = est.mu_min(net)
             if b == budgets[0]:
                 dims.append(r.info.get("null_dim", 0))
-            secs.append(r.seconds)
+            secs.append(r.seconds - (_QR_SECONDS[0] - spent))
             n_fb += r.status == "lp_fallback"
             if math.isinf(r.mu_min) and math.isfinite(ref.mu_min):
                 n_inf += 1
@@ -172,29 +176,40 @@ def run_set(label: str, nets, budgets, seed: int):
     return lp_s, basis_s, rows, dims
 
 
-def inf_check(db: str, per_mu: int):
+def inf_check(db: str, per_mu: int, module=None):
+    """The default monte_carlo (or ``module``'s estimator) on ``per_mu`` packings
+    of every mu in [1e-3, 10] of ``cs_n30``: inf where lp is finite, and the
+    error against lp (relative where lp > 0, absolute where lp = 0)."""
+    est_cls = MonteCarloEstimator if module is None else module.MonteCarloEstimator
     con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
     mus = [m for (m,) in con.execute(
         "SELECT DISTINCT p.mu FROM packings p JOIN experiments e ON e.id = p.experiment_id "
         "WHERE e.name = 'cs_n30' AND p.mu >= 1e-3 AND p.mu <= 10 ORDER BY p.mu")]
     con.close()
-    total = n_inf = n_lp_finite = n_fb = 0
-    worst = 0.0
+    total = n_inf = n_lp_finite = n_fb = n_zero = 0
+    rel, abs_zero = [], [0.0]
     t0 = time.perf_counter()
     for mu in mus:
         for name, net in stored(db, "cs_n30", mu, per_mu):
             ref = LPEstimator().mu_min(net)
-            r = MonteCarloEstimator().mu_min(net)
+            r = est_cls().mu_min(net)
             total += 1
             n_fb += r.status == "lp_fallback"
             if math.isfinite(ref.mu_min):
                 n_lp_finite += 1
                 n_inf += math.isinf(r.mu_min)
-                worst = max(worst, relative_error(r.mu_min, ref.mu_min))
+                if ref.mu_min == 0.0:
+                    n_zero += 1
+                    abs_zero.append(r.mu_min)
+                elif math.isfinite(r.mu_min):
+                    rel.append(relative_error(r.mu_min, ref.mu_min))
         print(f"mu = {mu:g}: {total} packings so far, inf where lp finite: {n_inf}", flush=True)
-    print(f"cs_n30, mu in {mus[0]:g}..{mus[-1]:g}: {total} packings, lp finite on {n_lp_finite}, "
-          f"monte_carlo inf on {n_inf}, lp fallbacks {n_fb}, largest relative error {worst:.3g} "
-          f"(default budget), {time.perf_counter() - t0:.0f} s")
+    rel = np.array(rel)
+    print(f"cs_n30, mu in {mus[0]:g}..{mus[-1]:g}: {total} packings, lp finite on {n_lp_finite} "
+          f"({n_zero} with lp = 0: monte_carlo at most {max(abs_zero):.2g} there), monte_carlo inf on {n_inf}, "
+          f"lp fallbacks {n_fb}; where lp > 0 and monte_carlo finite: within 1% on {np.mean(rel <= 0.01):.0%}, "
+          f"median relative error {np.median(rel):.2g}, max {np.max(rel):.3g} (default budget); "
+          f"{time.perf_counter() - t0:.0f} s")
 
 
 def main(argv=None):
@@ -214,7 +229,7 @@ def main(argv=None):
         return inf_check(args.db, args.inf_check)
     MonteCarloEstimator({"n_moves": 10}).mu_min(stored(args.db, "cs_n30", 1.47, 1)[0][1])  # compile
     print("| set | null dim (median) | lp s | basis s | budget (moves x restarts) | median err | 95% err | "
-          "max err | within 1% | inf | lp fallback | below lp | mc s (QR cached) |")
+          "max err | within 1% | inf | lp fallback | below lp | mc s (without the QR) |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for spec in args.sets:
         kind, a, b, *count = spec.split(":")
