@@ -4,7 +4,7 @@ here with the repo's jamming enumerator (a few, cached as .npz).
 
     OMP_NUM_THREADS=1 NUMBA_NUM_THREADS=1 .venv/bin/python benchmarks/mc_vs_lp.py \\
         [--db /work/data/fig4.db] [--sets cs_n30:1.47:40 cs_n30:0.0825:40 ...] \\
-        [--budgets 20000x1 25000x4 100000x4 ...] [--make N:MU:SEEDS] [--cache DIR] [--inf-check 50]
+        [--budgets 5000x4 25000x4 100000x4 ...] [--make N:MU:SEEDS] [--cache DIR] [--inf-check 50]
 
 A set ``NAME:MU:COUNT`` is the first COUNT jammed packings (by id) of
 experiment NAME at friction MU in the database; ``npz:N:MU[:COUNT or FROM-TO]``
@@ -20,13 +20,16 @@ phase-1 walk (at most ``feasibility_moves``, stopping when every f_n >= 1e-4)
 comes on top.  Per set and budget it prints: the relative error
 ``(mu_mc - mu_lp) / mu_lp`` (median, 95th percentile, max), the share of
 packings within 1 % of lp, the number of inf results where lp is finite,
-the count of lp fallbacks, and mean seconds (monte_carlo and lp).  Every
+the count of lp fallbacks, and mean seconds: lp, the QR (start and null
+space, computed once per packing and reused across budgets) and monte_carlo
+without the QR.  Every
 monte_carlo value is also checked not to be below lp's proven lower end
 (an error, printed, if it ever is).  One process, one core.
 
 ``--inf-check K`` instead runs the default monte_carlo on K packings per mu
 of every mu in [1e-3, 10] of ``cs_n30`` and counts inf results where lp is
-finite (the issue's "must be 0").
+finite (the issue's "must be 0"), with the error against lp.  Results are in
+docs/stability.md ("monte_carlo against lp by budget").
 """
 from __future__ import annotations
 
