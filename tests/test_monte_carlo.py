@@ -47,15 +47,19 @@ def not_below_lp(mu, lp_result):
     assert mu >= lp_result.info["mu_lower"] * (1 - 1e-9) - 1e-12
 
 
-def cs_packing(n, mu, seed, trial, count=20):
+def cs_packing(n, mu, seed, trial, count=20, require_jammed=True):
     """Trial ``trial`` of the jamming enumerator's task (n, mu, seed, count): the
     packing the ``jamming_ensemble`` kind would store (Cundall-Strack, FIRE,
-    V/N in 1e-16..2e-16), made alone from its spawned seed."""
+    V/N in 1e-16..2e-16), made alone from its spawned seed.  A trial the
+    enumerator gives up on fails the test, or gives None without
+    ``require_jammed``."""
     task = EnumerationTask(n=n, diameters=bidisperse_diameters(n), law=CundallStrack({"mu": mu}),
                            minimizer=Fire(), seed=seed, count=count)
     rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(count)[trial])
     p = Jamming().jam_one(task, rng)
-    assert p.meta["status"] == "jammed"
+    if p.meta["status"] != "jammed":
+        assert not require_jammed, p.meta
+        return None
     return p
 
 
@@ -223,11 +227,8 @@ def test_cundall_strack_packings_many():
     jammed = 0
     for mu in (0.01, 0.1, 1.0, 10.0):
         for trial in range(40):
-            task = EnumerationTask(n=30, diameters=bidisperse_diameters(30), law=CundallStrack({"mu": mu}),
-                                   minimizer=Fire(), seed=11, count=40)
-            rng = np.random.default_rng(np.random.SeedSequence(11).spawn(40)[trial])
-            p = Jamming().jam_one(task, rng)
-            if p.meta["status"] != "jammed":
+            p = cs_packing(30, mu, 11, trial, count=40, require_jammed=False)
+            if p is None:
                 continue
             jammed += 1
             net = ContactNetwork.from_packing(p, 2)
