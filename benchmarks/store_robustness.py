@@ -25,15 +25,14 @@ import subprocess
 import sys
 import tempfile
 import time
-import uuid
 from pathlib import Path
 
 from sqlalchemy import create_engine, text
-from sqlalchemy.engine import make_url
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from tests.backends import new_postgres_database  # noqa: E402
 from tests.test_concurrency import CONFIG, fingerprint  # noqa: E402  (one definition of "the same rows")
 
 
@@ -90,23 +89,6 @@ def together(url, cfg, k):
     return codes, tracebacks
 
 
-def pg_database(admin: str):
-    name = f"ff_robust_{uuid.uuid4().hex[:10]}"
-    eng = create_engine(admin, isolation_level="AUTOCOMMIT")
-    with eng.connect() as c:
-        c.execute(text(f'CREATE DATABASE "{name}"'))
-    eng.dispose()
-    url = make_url(admin).set(database=name).render_as_string(hide_password=False)
-
-    def drop():
-        e = create_engine(admin, isolation_level="AUTOCOMMIT")
-        with e.connect() as c:
-            c.execute(text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
-        e.dispose()
-
-    return url, drop
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--repeats", type=int, default=5)
@@ -143,7 +125,7 @@ def main(argv=None) -> int:
             ok = tb = 0
             for r in range(args.repeats):
                 if admin:
-                    url, drop = pg_database(admin)
+                    url, drop = new_postgres_database(admin, prefix="ff_robust")
                 else:
                     url, drop = f"sqlite:///{tmp / f'together_{k}_{r}.db'}", (lambda: None)
                 try:

@@ -27,13 +27,14 @@ def postgres_admin_url() -> str:
     return url
 
 
-def new_postgres_database():
-    """(url, drop) for a fresh, empty database on the test server."""
+def new_postgres_database(admin_url: str | None = None, prefix: str = "ff_test"):
+    """(url, drop) for a fresh, empty database on the test server (or on the
+    server of ``admin_url``, a maintenance database's URL)."""
     from sqlalchemy import create_engine, text
     from sqlalchemy.engine import make_url
 
-    admin = make_url(postgres_admin_url())
-    name = f"ff_test_{uuid.uuid4().hex[:12]}"
+    admin = make_url(admin_url or postgres_admin_url())
+    name = f"{prefix}_{uuid.uuid4().hex[:12]}"
     eng = create_engine(admin, isolation_level="AUTOCOMMIT")
     with eng.connect() as c:
         c.execute(text(f'CREATE DATABASE "{name}"'))

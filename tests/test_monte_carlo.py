@@ -325,18 +325,25 @@ def test_targeted_moves_give_certificates(networks30, phase):
         not_below_lp(checked(r, net), exact)
 
 
+def _normalised_system(net):
+    """Balance rows plus sum f_n = k, the least-squares start, the null-space
+    basis and its normal-force rows: what the estimator builds before moving."""
+    prob = balance_problem(net)
+    k = prob.k
+    weights = np.concatenate([np.ones(k), np.zeros(k)])
+    aug = np.vstack([prob.dense, weights[None, :]])
+    rhs = np.zeros(aug.shape[0])
+    rhs[-1] = k
+    f0, bt = mc_module.start_and_null_space(aug, rhs, weights)
+    return k, aug, rhs, f0, bt, np.ascontiguousarray(bt[:, :k].T @ bt)
+
+
 def test_phase_one_walk_reaches_the_margin(networks30):
     # the walk itself: from the least-squares start of a network with f_n < 0, it
     # ends with every f_n >= margin and the forces still balanced (1e-12: round-off
     # of a few thousand null-space moves on forces of order 1)
     for net in list(networks30.values()):
-        prob = balance_problem(net)
-        k = prob.k
-        aug = np.vstack([prob.dense, np.concatenate([np.ones(k), np.zeros(k)])[None, :]])
-        rhs = np.zeros(aug.shape[0])
-        rhs[-1] = k
-        f0, bt = mc_module.start_and_null_space(aug, rhs, np.concatenate([np.ones(k), np.zeros(k)]))
-        pn = np.ascontiguousarray(bt[:, :k].T @ bt)
+        k, aug, rhs, f0, bt, pn = _normalised_system(net)
         f, fmin, used = mc_module.mc_feasible(f0, bt, pn, 100000, 0, 0.3, 1e-12, 1.5, 0.5, 1e-4)
         if f0[:k].min() >= 1e-4:
             assert used == 0
@@ -354,13 +361,7 @@ def test_long_runs_stay_balanced(frozen):
     # forces of mean 1) and a longer run is not worse than the default one (1e-3:
     # measured 4.4e-5, the precision of the default schedule)
     net = frozen[1, True]
-    prob = balance_problem(net)
-    k = prob.k
-    aug = np.vstack([prob.dense, np.concatenate([np.ones(k), np.zeros(k)])[None, :]])
-    rhs = np.zeros(aug.shape[0])
-    rhs[-1] = k
-    f0, bt = mc_module.start_and_null_space(aug, rhs, np.concatenate([np.ones(k), np.zeros(k)]))
-    pn = np.ascontiguousarray(bt[:, :k].T @ bt)
+    k, aug, rhs, f0, bt, pn = _normalised_system(net)
     start, _, _ = mc_module.mc_feasible(f0, bt, pn, 100000, 0, 0.3, 1e-12, 1.5, 0.5, 1e-4)
     best, th, *_ = mc_module.mc_search(start, bt, 250000, 1, 0, 0.3, 1e-12, 1.5, 100.0, 1e5, True, 0.3, 0.1,
                                        1e-9, 0.1, 0.3, 1e-4, np.zeros((0, 0)), 0.5, True, 0,

@@ -264,6 +264,7 @@ class Tradeoff(ExperimentKind):
         exps = [{orig: store.find_experiment(st["name"]) for orig, st in stages} for stages in plan]
         phi_tol = {orig: (st.get("grouping") or {}).get("phi_tol", 1e-6) for orig, st in plan[0]}
         summary = {"settings": []}
+        reference: dict[str, tuple] = {}
         with store.transaction() as s:
             s.query(BenchmarkRow).filter(BenchmarkRow.experiment_id == experiment.id).delete()
             # CPU seconds (compilation excluded): settings run one after the other, maybe
@@ -290,7 +291,9 @@ class Tradeoff(ExperimentKind):
                         rows.append((f"{orig}.{o.observable}", o.parameters, bias, stat,
                                      {"value": o.value, "reference": r.value, "count": o.count,
                                       "reference_count": r.count}))
-                    pk = _paired_packings(store.packings(e0.id), store.packings(e.id), store.unit_keys(e0.id),
+                    if orig not in reference:     # the reference's rows, read once for every setting
+                        reference[orig] = (store.packings(e0.id), store.unit_keys(e0.id))
+                    pk = _paired_packings(*reference[orig][:1], store.packings(e.id), reference[orig][1],
                                           store.unit_keys(e.id), phi_tol[orig])
                     rows += [(f"{orig}.{name}", "{}", v["bias"], v["stat_error"], v) for name, v in pk.items()]
                     rows += [(f"{orig}.{name}", "{}", v.get("bias", math.nan), v.get("stat_error", math.nan), v)
