@@ -24,7 +24,7 @@ from scipy.stats import binom, norm
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from framework.histograms import backbone_summary, interpolate_in_log_mu  # noqa: E402
+from framework.physics.histograms import backbone_summary, interpolate_in_log_mu  # noqa: E402
 from framework.kinds.probability import EnsembleRef, ensemble_samples  # noqa: E402
 from framework.store import Store  # noqa: E402
 

@@ -41,7 +41,7 @@ t0, c0 = time.perf_counter(), time.process_time()
 from framework.experiments import compile_clock
 clock = compile_clock()
 from framework.interfaces import EnumerationTask
-from framework.packing import bidisperse_diameters
+from framework.physics.packing import bidisperse_diameters
 from plugins.contact_laws.cundall_strack import CundallStrack
 from plugins.contact_laws.frictionless import Frictionless
 from plugins.enumerators.jamming import Jamming

@@ -42,7 +42,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from framework.packing import Packing, bidisperse_diameters, box_for_fraction  # noqa: E402
+from framework.physics.packing import Packing, bidisperse_diameters, box_for_fraction  # noqa: E402
 from plugins.contact_laws.cundall_strack import CundallStrack  # noqa: E402
 from plugins.contact_laws.frictionless import Frictionless  # noqa: E402
 from plugins.minimizers.damped_md import md_steps  # noqa: E402

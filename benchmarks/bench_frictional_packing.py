@@ -29,7 +29,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from framework.interfaces import EnumerationTask  # noqa: E402
-from framework.packing import bidisperse_diameters  # noqa: E402
+from framework.physics.packing import bidisperse_diameters  # noqa: E402
 from plugins.contact_laws.cundall_strack import CundallStrack  # noqa: E402
 from plugins.enumerators.jamming import Jamming  # noqa: E402
 from plugins.minimizers.damped_md import DampedMD  # noqa: E402

@@ -25,7 +25,7 @@ sys.path.insert(0, os.path.dirname(__file__))
 warnings.filterwarnings("ignore", category=RuntimeWarning)
 
 import numpy_reference as ref  # noqa: E402
-from framework.packing import bidisperse_diameters, box_for_fraction  # noqa: E402
+from framework.physics.packing import bidisperse_diameters, box_for_fraction  # noqa: E402
 from plugins.contact_laws.frictionless import Frictionless, forces_all_pairs, forces_cells  # noqa: E402
 from plugins.enumerators.jamming import initial_state, jam  # noqa: E402
 from plugins.minimizers.fire import Fire  # noqa: E402
@@ -120,7 +120,7 @@ def bench_compile():
 
     code = ("import time; t = time.perf_counter(); import numpy as np; "
             "from framework.interfaces import EnumerationTask; "
-            "from framework.packing import bidisperse_diameters; "
+            "from framework.physics.packing import bidisperse_diameters; "
             "from plugins.contact_laws.frictionless import Frictionless; "
             "from plugins.minimizers.fire import Fire; from plugins.enumerators.jamming import Jamming; "
             "t1 = time.perf_counter(); "

@@ -57,7 +57,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from framework.interfaces import EnumerationTask  # noqa: E402
 from framework.jit import bind  # noqa: E402
-from framework.packing import bidisperse_diameters, box_for_fraction  # noqa: E402
+from framework.physics.packing import bidisperse_diameters, box_for_fraction  # noqa: E402
 
 BASE = "5ffb67c"  # the last commit before the caching and speed work of issue 15
 FILES = {"jamming": "plugins/enumerators/jamming.py", "fire": "plugins/minimizers/fire.py",
@@ -272,7 +272,7 @@ def distributions(m: dict, seed: int, count: int, floor: float) -> None:
     """The default protocol against ``compress_floor = floor`` on the same seeds."""
     from scipy.stats import chi2_contingency
 
-    from framework.packing import group_distinct, observe
+    from framework.physics.packing import group_distinct, observe
 
     runs = {"default": trials(m, seed, count), f"compress_floor {floor:g}": trials(m, seed, count,
                                                                                  {"compress_floor": floor})}

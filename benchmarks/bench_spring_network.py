@@ -31,7 +31,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 warnings.filterwarnings("ignore", category=RuntimeWarning)
 
 from framework.interfaces import EnumerationTask  # noqa: E402
-from framework.packing import bidisperse_diameters, observe  # noqa: E402
+from framework.physics.packing import bidisperse_diameters, observe  # noqa: E402
 from plugins.contact_laws.frictionless import Frictionless  # noqa: E402
 from plugins.enumerators.continuation import Tracer  # noqa: E402
 from plugins.enumerators.jamming import Jamming  # noqa: E402

@@ -51,7 +51,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from framework.packing import ContactNetwork, Packing, bidisperse_diameters  # noqa: E402
+from framework.physics.packing import ContactNetwork, Packing, bidisperse_diameters  # noqa: E402
 from framework.store import decode_array  # noqa: E402
 import plugins.stability.monte_carlo as mc_module  # noqa: E402
 from plugins.stability.lp import LPEstimator  # noqa: E402

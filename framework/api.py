@@ -6,7 +6,7 @@
     >>> e = db["quickstart_cs"]                            # or db.experiment("quickstart_cs")
     >>> e.packings()                                       # pandas DataFrame, one row per packing
     >>> e.observables()                                    # parameters decoded and spread into columns
-    >>> e.packing(12)                                      # a framework.packing.Packing
+    >>> e.packing(12)                                      # a framework.physics.packing.Packing
 
 Every table comes back as a pandas DataFrame with JSON columns decoded to
 Python objects (the same on SQLite and PostgreSQL), stored NULLs of float
@@ -286,7 +286,7 @@ class Experiment:
         return df
 
     def packing(self, packing_id: int):
-        """The stored packing ``packing_id`` as a :class:`framework.packing.Packing`
+        """The stored packing ``packing_id`` as a :class:`framework.physics.packing.Packing`
         (arrays bit for bit; ``meta['packing_id']`` is the id)."""
         with self.db.store.sessions() as s:
             row = s.get(PackingRow, int(packing_id))

@@ -16,8 +16,8 @@ Conventions shared by every format:
   placeholders ``H, He, Li, ...`` for types 0, 1, 2, ... (valid element symbols
   for ASE, as ASE's own LAMMPS reader numbers types; no chemistry is meant:
   the disk size is the ``radius`` column).  GSD type names are ``d<diameter>``.
-* Contacts are every overlapping pair (``framework.packing.find_contacts``);
-  rattlers are the disks that :func:`framework.packing.backbone_mask` removes
+* Contacts are every overlapping pair (``framework.physics.packing.find_contacts``);
+  rattlers are the disks that :func:`framework.physics.packing.backbone_mask` removes
   (iteratively, fewer than ``min_contacts`` of the law that served the
   packing's mu: 3 frictionless, 2 Cundall-Strack; 3 without a law);
   a contact is ``backbone`` when neither disk is a rattler.  The per-disk
@@ -51,7 +51,7 @@ from typing import IO, Iterable, Iterator
 
 import numpy as np
 
-from framework.packing import ContactNetwork, Packing
+from framework.physics.packing import ContactNetwork, Packing
 
 FORMATS = ("json", "xyz", "gsd")
 SPECIES = ("H", "He", "Li", "Be", "B", "C", "N", "O", "F", "Ne")

@@ -18,7 +18,7 @@ from typing import Any, ClassVar, Iterator, Mapping, Sequence
 import numpy as np
 from pydantic import BaseModel, ConfigDict
 
-from framework.packing import ContactNetwork, Packing
+from framework.physics.packing import ContactNetwork, Packing
 
 KINDS = ("contact_law", "minimizer", "enumerator", "stability", "probability")
 
@@ -302,13 +302,13 @@ class ProbabilityModel(Plugin):
     * A model counts the saddle order on s disks: all N (the paper as
       written, ``counts_backbone = False``) or each packing's own N'
       non-rattlers (``counts_backbone = True``).  Then N_c^0 = 2s - 1,
-      m_max(s) = floor((s - 1)/2) (:func:`framework.histograms.counted_range`)
+      m_max(s) = floor((s - 1)/2) (:func:`framework.physics.histograms.counted_range`)
       and a packing's contact number is z = 2 (2s - 1 - m) / s.
     * ``probabilities(mu, n, n_prime)`` has shape ``(len(mu), N/2)``: row i is
       P(m | mu[i], N, N'[i]) with zeros above m_max(s); rows sum to one.
       ``n_prime`` is a scalar, one entry per mu, or ``None`` (N' = N).
     * ``fit(mu, counts, n, n_prime)`` takes histograms with one row per
-      (mu, N') (:func:`framework.histograms.backbone_histograms`).
+      (mu, N') (:func:`framework.physics.histograms.backbone_histograms`).
     """
 
     kind = "probability"
@@ -334,7 +334,7 @@ class ProbabilityModel(Plugin):
     def mixed_probabilities(self, mu: np.ndarray, n: int, backbone=None) -> np.ndarray:
         """P(m | mu, N) = sum_N' P(N' | mu) P(m | mu, N, N'): what an ensemble's
         histogram at mu shows, shape (len(mu), N/2).  ``backbone`` is a
-        :class:`framework.histograms.BackboneSizes` at the same N and mu
+        :class:`framework.physics.histograms.BackboneSizes` at the same N and mu
         (``None``: N' = N); a model counting on all N needs none."""
         mu = np.atleast_1d(np.asarray(mu, dtype=float))
         if not self.counts_backbone or backbone is None:
@@ -350,7 +350,7 @@ class ProbabilityModel(Plugin):
         Counting on all N: <z> = 2 (2N - 1 - <m>) / N (``backbone`` is not
         needed and must be ``None``).  Counting on N': <z> = sum_N' P(N' | mu)
         2 (2N' - 1 - <m>_N') / N', with P(N' | mu) the
-        :class:`framework.histograms.BackboneSizes` ``backbone`` (its mu must
+        :class:`framework.physics.histograms.BackboneSizes` ``backbone`` (its mu must
         equal ``mu``); ``None`` means N' = N.
         """
         mu = np.atleast_1d(np.asarray(mu, dtype=float))

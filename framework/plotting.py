@@ -218,7 +218,7 @@ def ensemble_pm(store, experiment, cfg, path, n: int | None = None):
 def _fit_curves(store, fit_name, grid, n):
     """(model, fit row, BackboneSizes or None, label) of a stored fit, the backbone
     on ``grid`` at ``n`` from the fitted ensemble's rattler fraction."""
-    from framework.histograms import rattler_fraction_backbone
+    from framework.physics.histograms import rattler_fraction_backbone
     from framework.kinds.probability import fitted_model
     from framework.plugins import default_registry
 
@@ -287,7 +287,7 @@ def _fmt_params(d):
 def measured_pm(store, fit_names, ensemble, path):
     """Fig. 4b: measured P_m(mu) (symbols) with one panel per stored fit (lines),
     so the countings sit side by side."""
-    from framework.histograms import saddle_order_histograms
+    from framework.physics.histograms import saddle_order_histograms
     from framework.kinds.probability import ensemble_samples
 
     n = ensemble.n

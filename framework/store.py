@@ -641,7 +641,7 @@ def packing_row(packing, net, obs, **fields) -> PackingRow:
 
 def row_packing(row: PackingRow):
     """The Packing stored in a row, arrays bit for bit."""
-    from framework.packing import Packing
+    from framework.physics.packing import Packing
 
     return Packing(decode_array(row.positions), decode_array(row.diameters), decode_array(row.box),
                    energy=_nan(row.energy), pressure=_nan(row.pressure), mu=row.mu, angles=decode_array(row.angles),

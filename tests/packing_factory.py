@@ -12,7 +12,7 @@ import numpy as np
 import scipy.optimize
 import scipy.spatial
 
-from framework.packing import (ContactNetwork, Packing, backbone_mask, bidisperse_diameters,
+from framework.physics.packing import (ContactNetwork, Packing, backbone_mask, bidisperse_diameters,
                                box_for_fraction, minimum_image)
 
 
@@ -155,7 +155,7 @@ def order_m_network(net: ContactNetwork, m: int, seed: int, min_contacts: int = 
     """Delete backbone contacts at random (seeded) until the remaining
     network (rattlers recomputed with ``min_contacts``) has saddle order
     >= m; deletions that would empty or disconnect the backbone are skipped."""
-    from framework.balance import BalanceError, balance_problem
+    from framework.physics.balance import BalanceError, balance_problem
     rng = np.random.default_rng(seed)
     cur = without_contacts(net, [], min_contacts)
     for c in rng.permutation(len(net.pairs)):

@@ -1,9 +1,9 @@
-"""Tests of framework.balance: the matrix, its conventions and the certificate check."""
+"""Tests of framework.physics.balance: the matrix, its conventions and the certificate check."""
 import numpy as np
 import pytest
 
-from framework.balance import BalanceError, balance_problem, check_certificate
-from framework.packing import ContactNetwork, Packing
+from framework.physics.balance import BalanceError, balance_problem, check_certificate
+from framework.physics.packing import ContactNetwork, Packing
 from packing_factory import isolated_triangle, jammed_onset_packing, network, two_disk_cell
 
 

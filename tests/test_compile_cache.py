@@ -22,7 +22,7 @@ from numba import njit
 
 from framework import jit
 from framework.interfaces import EnumerationTask
-from framework.packing import bidisperse_diameters, box_for_fraction, group_distinct, observe
+from framework.physics.packing import bidisperse_diameters, box_for_fraction, group_distinct, observe
 from plugins.contact_laws.cundall_strack import CundallStrack
 from plugins.contact_laws.frictionless import Frictionless, forces_all_pairs
 from plugins.enumerators.jamming import Jamming, initial_state, jam
@@ -162,7 +162,7 @@ def test_a_template_that_uses_a_bound_function_other_than_by_calling_it_is_not_r
 FRESH = textwrap.dedent("""
     import json
     from framework.interfaces import EnumerationTask
-    from framework.packing import bidisperse_diameters
+    from framework.physics.packing import bidisperse_diameters
     from plugins.contact_laws.cundall_strack import CundallStrack
     from plugins.contact_laws.frictionless import Frictionless
     from plugins.enumerators.jamming import Jamming, jam, jam_frictional

@@ -11,7 +11,7 @@ import pytest
 from pydantic import ValidationError
 
 from framework.interfaces import ContactLaw
-from framework.packing import Packing, bidisperse_diameters, box_for_fraction, find_contacts
+from framework.physics.packing import Packing, bidisperse_diameters, box_for_fraction, find_contacts
 from plugins.contact_laws.cundall_strack import CundallStrack
 from plugins.contact_laws.frictionless import Frictionless
 from plugins.minimizers.damped_md import DampedMD, md_steps

@@ -10,7 +10,7 @@ import pytest
 
 from framework.cli import main
 from framework.experiments import load, run_experiment
-from framework.packing import backbone_mask, find_contacts
+from framework.physics.packing import backbone_mask, find_contacts
 from framework.store import Store, decode_array, decode_dict
 
 ase_io = pytest.importorskip("ase.io")

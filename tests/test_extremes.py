@@ -15,11 +15,11 @@ import numpy as np
 import pytest
 import scipy.spatial
 
-from framework.balance import BalanceError, balance_problem, check_certificate, null_space_basis
+from framework.physics.balance import BalanceError, balance_problem, check_certificate, null_space_basis
 from framework.interfaces import EnumerationTask
-from framework.packing import (ContactNetwork, Packing, backbone_mask, bidisperse_diameters,
+from framework.physics.packing import (ContactNetwork, Packing, backbone_mask, bidisperse_diameters,
                                box_for_fraction, find_contacts, minimum_image, observe, wrap)
-from framework.volumes import line_volume
+from framework.physics.volumes import line_volume
 from packing_factory import isolated_triangle, order_m_network, two_disk_cell, without_contacts
 from plugins.contact_laws.cundall_strack import CundallStrack
 from plugins.contact_laws.frictionless import Frictionless, forces_all_pairs, forces_cells
@@ -49,7 +49,7 @@ def backbone_key(net: ContactNetwork) -> set:
 def k_core_by_random_order(n, pairs, k, rng) -> np.ndarray:
     """Rattler removal one disk at a time, in random order: the k-core of the
     contact multigraph, which is unique whatever the order (an independent
-    reference for :func:`framework.packing.backbone_mask`, which removes all
+    reference for :func:`framework.physics.packing.backbone_mask`, which removes all
     deficient disks of a round at once)."""
     alive = np.ones(n, dtype=bool)
     while True:
@@ -252,7 +252,7 @@ def test_n4_hyperstatic_packings_carry_one_self_stress_per_extra_contact(n4):
     """m < 0 is not a counting slip: the frictionless balance matrix of a
     jammed backbone has rank 2N' - 2 (periodic cell: the force rows sum to
     zero), so it has N_c - (2N' - 2) = 1 - m independent self-stresses (SVD
-    rank tolerance of framework.balance), and lp finds mu_min = 0 exactly
+    rank tolerance of framework.physics.balance), and lp finds mu_min = 0 exactly
     (normal forces alone balance every disk)."""
     lp = LPEstimator()
     seen = set()
@@ -746,7 +746,7 @@ def test_line_unstable_from_lambda_one_has_one_point(parents6):
     frictionally unstable already at lambda = 1+ (the frictional margin is
     negative at the parent) ends at its first node: end reason 'tension',
     one node (the parent, margin clipped to 0), and a line volume of zero at
-    every mu (framework.volumes needs two nodes for a segment)."""
+    every mu (framework.physics.volumes needs two nodes for a segment)."""
     sn = SpringNetwork(LINE_PARAMS)
     base = sn.system(parents6[1])
     br = sn.trace(base.with_broken((9,)))

@@ -2,9 +2,9 @@
 import numpy as np
 import pytest
 
-from framework.balance import check_certificate
+from framework.physics.balance import check_certificate
 from framework.interfaces import EnumerationTask
-from framework.packing import ContactNetwork, bidisperse_diameters
+from framework.physics.packing import ContactNetwork, bidisperse_diameters
 from plugins.contact_laws.cundall_strack import CundallStrack
 from plugins.enumerators.jamming import Jamming
 from plugins.minimizers.fire import Fire

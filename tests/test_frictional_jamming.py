@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from framework.interfaces import EnumerationTask
-from framework.packing import bidisperse_diameters, observe
+from framework.physics.packing import bidisperse_diameters, observe
 from framework.store import packing_row, row_packing
 from plugins.contact_laws.cundall_strack import CundallStrack
 from plugins.contact_laws.frictionless import Frictionless

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from framework.packing import Packing, bidisperse_diameters, box_for_fraction
+from framework.physics.packing import Packing, bidisperse_diameters, box_for_fraction
 from plugins.contact_laws.frictionless import Frictionless, forces_all_pairs, forces_cells
 
 KERNELS = [forces_all_pairs, forces_cells]

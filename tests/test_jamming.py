@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from framework.interfaces import EnumerationTask
-from framework.packing import ContactNetwork, bidisperse_diameters, group_distinct, observe
+from framework.physics.packing import ContactNetwork, bidisperse_diameters, group_distinct, observe
 from plugins.contact_laws.frictionless import Frictionless
 from plugins.enumerators.jamming import Jamming
 from plugins.minimizers.fire import Fire

@@ -19,9 +19,9 @@ import numpy as np
 import pytest
 
 import plugins.stability.monte_carlo as mc_module
-from framework.balance import balance_problem, check_certificate
+from framework.physics.balance import balance_problem, check_certificate
 from framework.interfaces import EnumerationTask
-from framework.packing import ContactNetwork, Packing, bidisperse_diameters
+from framework.physics.packing import ContactNetwork, Packing, bidisperse_diameters
 from packing_factory import (isolated_triangle, jammed_onset_packing, network, order_m_network,
                              two_disk_cell)
 from plugins.contact_laws.cundall_strack import CundallStrack

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from framework.packing import (ContactNetwork, Packing, backbone_mask, bidisperse_diameters, box_for_fraction,
+from framework.physics.packing import (ContactNetwork, Packing, backbone_mask, bidisperse_diameters, box_for_fraction,
                                distance_matrix, find_contacts, group_distinct, minimum_image, observe,
                                q2_invariant, spectrum)
 

@@ -15,7 +15,7 @@ from pydantic import ValidationError
 
 from framework.plugins import Registry
 from plugins.probability import power_series
-from framework.histograms import saddle_order_histograms
+from framework.physics.histograms import saddle_order_histograms
 from plugins.probability.power_series import PowerSeries, log_coefficients, log_power_series
 
 C_M = ("unity", "exponential")

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
-from framework.histograms import (backbone_histograms, backbone_summary, counted_range, interpolate_in_log_mu,
+from framework.physics.histograms import (backbone_histograms, backbone_summary, counted_range, interpolate_in_log_mu,
                                   measured_backbone, outside_counting, rattler_fraction_backbone)
 from framework.store import Experiment, FitRow, PackingRow, Store, WorkUnit, encode_array
 from plugins.probability.power_series import PowerSeries

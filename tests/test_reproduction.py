@@ -5,7 +5,7 @@ import pytest
 
 from framework.cli import main
 from framework.interfaces import EnumerationTask
-from framework.packing import bidisperse_diameters, observe
+from framework.physics.packing import bidisperse_diameters, observe
 from framework.store import Store
 from plugins.contact_laws.frictionless import Frictionless
 from plugins.enumerators.jamming import Jamming

@@ -27,8 +27,8 @@ import numpy as np
 import pytest
 
 from framework.interfaces import EnumerationTask
-from framework.packing import bidisperse_diameters, find_contacts, minimum_image, observe
-from framework.volumes import line_volume, mu_angle, sheet_triangles, sheet_volume, small_mu_slope
+from framework.physics.packing import bidisperse_diameters, find_contacts, minimum_image, observe
+from framework.physics.volumes import line_volume, mu_angle, sheet_triangles, sheet_volume, small_mu_slope
 from plugins.contact_laws.frictionless import Frictionless
 from plugins.enumerators.continuation import Tracer
 from plugins.enumerators.jamming import Jamming
@@ -208,7 +208,7 @@ def test_sheet_element_interpolation_holds_a_fold_singularity():
     the mean for these values): a vertex with J = 1e7 must not lend its
     value to the triangle; constant J is exact; smooth J agrees with the
     linear mean to second order in the variation."""
-    from framework.volumes import _mean_element
+    from framework.physics.volumes import _mean_element
 
     def reference(j):
         w = 1.0 / np.asarray(j, float) ** 2
@@ -398,7 +398,7 @@ def test_lp_frictionless_certificate_with_round_off_negative_is_cleaned(parents,
     it (|f_n| below zero_force = 1e-9 of the largest counts as unloaded)."""
     import plugins.stability.cone_lp as cone_lp
 
-    from framework.packing import ContactNetwork
+    from framework.physics.packing import ContactNetwork
 
     br = next(_lines_with_zero(parents))
     node = [nd for nd in br.nodes if nd.info.get("event") == "one_signed"][0]

@@ -14,8 +14,8 @@ import pytest
 import plugins.stability.lp as lp_module
 import plugins.stability.monte_carlo as mc_module
 import plugins.stability.socp as socp_module
-from framework.balance import balance_problem, check_certificate, repair_certificate
-from framework.packing import Packing
+from framework.physics.balance import balance_problem, check_certificate, repair_certificate
+from framework.physics.packing import Packing
 from framework.plugins import Registry
 from packing_factory import (isolated_triangle, jammed_onset_packing, network, order_m_network,
                              two_disk_cell, without_contacts)
@@ -121,7 +121,7 @@ def test_lp_methods_and_backends_agree(networks30):
 def test_edge_cone_model_matches_cone_rows_and_its_slope(networks30):
     # the edge form of the cone has the same zero set as the cone-row LP, and its
     # envelope-theorem slope -D matches a finite difference of its value
-    from framework.balance import balance_problem
+    from framework.physics.balance import balance_problem
     from plugins.stability.cone_lp import EdgeConeModel, WarmConeModel
     net = networks30[2]
     prob = balance_problem(net)

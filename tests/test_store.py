@@ -7,7 +7,7 @@ import pytest
 from framework.cli import compare_rows
 from framework.execution import ProcessExecutor, SerialExecutor
 from framework.experiments import load, run_experiment
-from framework.packing import Packing, observe
+from framework.physics.packing import Packing, observe
 from framework.store import Experiment, Store, WorkUnit, decode_array, encode_array, packing_row, row_packing
 
 from conftest import SMALL

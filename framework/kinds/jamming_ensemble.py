@@ -19,7 +19,7 @@ from framework.config import (INF_OK, LIST_MAX, N_MAX, PER_UNIT_MAX, RUN_MEMORY,
                               ConfigModel, ExperimentConfig, FieldProblems, PluginRef, packing_row_bytes)
 from framework.experiments import ExperimentKind, Unit
 from framework.interfaces import EnumerationTask
-from framework.packing import bidisperse_diameters, group_distinct, observe
+from framework.physics.packing import bidisperse_diameters, group_distinct, observe
 from framework.plugins import default_registry
 from framework.store import Observable, PackingRow, decode_array, decode_dict, packing_row, parameters_key
 

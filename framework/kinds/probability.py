@@ -46,7 +46,7 @@ from sqlalchemy import select
 from framework import plotting
 from framework.config import INF_OK, LIST_MAX, N_MAX, NAME_MAX, ConfigError, ConfigModel, ExperimentConfig, PluginRef
 from framework.experiments import ExperimentKind, Unit
-from framework.histograms import (backbone_histograms, backbone_summary, measured_backbone, outside_counting,
+from framework.physics.histograms import (backbone_histograms, backbone_summary, measured_backbone, outside_counting,
                                   rattler_fraction_backbone)
 from framework.interfaces import FitResult
 from framework.store import FitRow, Observable, PackingRow, parameters_key

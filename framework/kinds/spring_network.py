@@ -9,7 +9,7 @@ Work units: one per (parent, m).  ``execute`` traces all binom(N_c^0, m)
 branches of the parent with the ``spring_network`` enumerator, computes
 mu_min of every node with the chosen StabilityEstimator (on the kept
 contacts, built directly: they sit exactly at r = s), and integrates each
-branch's V(mu) on the experiment's mu grid (:mod:`framework.volumes`, for
+branch's V(mu) on the experiment's mu grid (:mod:`framework.physics.volumes`, for
 each configured measure).  ``persist`` writes a ``packings`` row, a
 ``mu_min`` row and a ``branch_points`` row per inside node and one
 ``branches`` row per branch (its V(mu) curves in ``info``).  ``finalize``
@@ -27,14 +27,14 @@ from pydantic import Field, field_validator, model_validator
 from sqlalchemy import select
 
 from framework import plotting_families
-from framework.balance import BalanceError
+from framework.physics.balance import BalanceError
 from framework.config import (LIST_MAX, N_MAX, NAME_MAX, TRIALS_MAX, ConfigError, ConfigModel, ExperimentConfig,
                               PluginRef)
 from framework.experiments import ExperimentKind, Unit
-from framework.packing import Observables, Packing, packing_fraction
+from framework.physics.packing import Observables, Packing, packing_fraction
 from framework.store import (BranchPointRow, BranchRow, MuMinRow, Observable, PackingRow,
                              VolumeRow, encode_array, packing_row, parameters_key, row_packing)
-from framework.volumes import (fan_triangles, line_volume, log_mu_grid, sheet_triangles, sheet_volume,
+from framework.physics.volumes import (fan_triangles, line_volume, log_mu_grid, sheet_triangles, sheet_volume,
                                small_mu_slope, triangle_shares, vertex_row)
 
 MEASURES = ("configuration", "parameter")
@@ -194,7 +194,7 @@ class SpringNetworkKind(ExperimentKind):
         sysm = br.system
         results = [self._mu_min(estimator, sysm, nd.u) for nd in br.nodes]
         # None: no backbone to balance (inf); a failed estimate is NaN, which the
-        # volumes never count (framework.volumes.mu_angle)
+        # volumes never count (framework.physics.volumes.mu_angle)
         mus = np.array([math.inf if r is None else r.mu_min for r in results])
         isolated = classify_zeros(br, mus)
         # the experiment's mu grid and mu = inf (the branch's whole measure) in one pass
@@ -456,7 +456,7 @@ def classify_zeros(br, mus) -> set:
 
 
 def _sheet_triangles(br, mus, configuration: bool) -> tuple[np.ndarray, dict]:
-    """Triangles (T, 3, 5) of a sheet for :func:`framework.volumes.sheet_volume`
+    """Triangles (T, 3, 5) of a sheet for :func:`framework.physics.volumes.sheet_volume`
     and the fan nodes' shares of them ({node index: weight}).
 
     The grid cells, less the cells holding a fan, are split in two triangles

@@ -29,7 +29,7 @@ from framework import plotting
 from framework.config import (INF_OK, LIST_MAX, NAME_MAX, TRIALS_MAX, ConfigError, ConfigModel, ExperimentConfig,
                               FieldProblems, PluginRef)
 from framework.experiments import ExperimentKind, Unit
-from framework.packing import ContactNetwork
+from framework.physics.packing import ContactNetwork
 from framework.store import (BenchmarkRow, MuMinRow, Observable, PackingRow, encode_array, parameters_key,
                              row_packing)
 
@@ -174,7 +174,7 @@ class Stability(ExperimentKind):
         return out
 
     def execute(self, cfg, unit, registry):
-        from framework.packing import Packing
+        from framework.physics.packing import Packing
 
         estimators = [ref.create("stability", registry) for ref in cfg.estimators]
         results = []

@@ -43,7 +43,7 @@ The hot loop runs over a Verlet neighbour list (pairs within s + skin,
 rebuilt from all pairs or from linked cells when a disk has moved more than
 skin / 2 or the box has changed), and each list entry points at its slot,
 so history lookup costs nothing per step.  Stored packings carry the
-history in the convention of :func:`framework.packing.find_contacts`
+history in the convention of :func:`framework.physics.packing.find_contacts`
 (``r = minimum_image(x_j - x_i) + shift * box``), which does not depend on
 how positions are wrapped.
 
@@ -66,7 +66,7 @@ from numba import njit
 from pydantic import Field, field_validator
 
 from framework.interfaces import ContactLaw, Params
-from framework.packing import Packing, find_contacts, minimum_image
+from framework.physics.packing import Packing, find_contacts, minimum_image
 from framework.plugins import hookimpl
 from plugins.contact_laws.cells import bin_disks
 from plugins.contact_laws.frictionless import Frictionless

@@ -36,7 +36,7 @@ from numba import njit
 from pydantic import Field
 
 from framework.interfaces import ContactLaw, Params
-from framework.packing import Packing, find_contacts
+from framework.physics.packing import Packing, find_contacts
 from framework.plugins import hookimpl
 from plugins.contact_laws.cells import bin_disks
 

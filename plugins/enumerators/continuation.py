@@ -8,7 +8,7 @@ lambda - 1 for a sheet), the measure elements (the configuration-space
 Jacobian and the parameter-space one), its margin (min of the gap and
 tension margins; positive inside) and whether it is *inside* (a stored
 branch point) or a converged neighbour just outside the sheet (kept only
-so that :mod:`framework.volumes` can clip the sheet's edge).
+so that :mod:`framework.physics.volumes` can clip the sheet's edge).
 
 Configuration-space metric (docs/spring_network.md): Euclidean in the
 backbone positions in units of the small diameter, centre-of-mass
@@ -297,7 +297,7 @@ class LineTracer(Tracer):
         corrected tangent (to 1e-14 in s, or ``event_tol`` if that is
         tighter), and nodes at s* +- ds 2^-k (k = 1..``event_refine``) are
         added inside the step so that the piecewise-linear mu_min of
-        :mod:`framework.volumes` follows the V around the zero.  Each of these
+        :mod:`framework.physics.volumes` follows the V around the zero.  Each of these
         nodes carries ``info["near_event"] = (index, s - s*)``.  Returns
         (nodes in order of s, event record) or None when the corrector fails.
         """
@@ -416,7 +416,7 @@ class SheetTracer(Tracer):
             # fold (P = 0); the frictional one does not, so the sign of det J
             # relative to the parent's is a margin of its own in the other modes.
             # (Nodes just inside a fold, where J ~ 1/sqrt(d), are the quadrature's
-            # business: framework.volumes interpolates J^-2.)
+            # business: framework.physics.volumes interpolates J^-2.)
             self.fold_sign = float(np.sign(self.sys.fold_indicator(u0))) or 1.0
         start = self._make(u0, np.ones(2), (0, 0))
         start.margin = max(start.margin, 0.0)

@@ -39,7 +39,7 @@ from pydantic import Field, model_validator
 
 from framework.interfaces import EnumerationTask, Enumerator, Params
 from framework.jit import bind
-from framework.packing import Packing, box_for_fraction, wrap
+from framework.physics.packing import Packing, box_for_fraction, wrap
 from framework.plugins import hookimpl
 
 JAMMED, STEP_TOO_SMALL, TOO_MANY_CYCLES, NOT_CONVERGED, OVERFLOW = range(5)

@@ -47,8 +47,8 @@ import numpy as np
 import scipy.linalg
 import scipy.optimize
 
-from framework.balance import BalanceError, balance_problem
-from framework.packing import (ContactNetwork, Packing, backbone_mask, distance_matrix, find_contacts,
+from framework.physics.balance import BalanceError, balance_problem
+from framework.physics.packing import (ContactNetwork, Packing, backbone_mask, distance_matrix, find_contacts,
                                minimum_image, q2_invariant, spectrum, wrap)
 
 OFFSETS = np.array([(a, b) for a in (-1, 0, 1) for b in (-1, 0, 1)], dtype=np.int64)

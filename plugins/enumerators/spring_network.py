@@ -42,7 +42,7 @@ from typing import Iterator, Literal
 from pydantic import Field, model_validator
 
 from framework.interfaces import EnumerationTask, Enumerator, Minimizer, Params
-from framework.packing import Packing
+from framework.physics.packing import Packing
 from framework.plugins import hookimpl
 from plugins.enumerators.continuation import BranchTrace, LineTracer, SheetTracer
 from plugins.enumerators.spring_constraints import ConstraintSystem

@@ -47,7 +47,7 @@ from scipy.optimize import brentq
 from scipy.special import gammaln, logsumexp
 from scipy.stats import chi2 as chi2_distribution
 
-from framework.histograms import check_mu, check_n_prime, counted_range, saddle_range
+from framework.physics.histograms import check_mu, check_n_prime, counted_range, saddle_range
 from framework.interfaces import FitResult, Params, ProbabilityModel
 from framework.plugins import hookimpl
 

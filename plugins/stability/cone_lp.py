@@ -1,6 +1,6 @@
 """The linear program ``G(phi)`` of a 2D friction cone of half-angle phi.
 
-For a balance problem (:mod:`framework.balance`, unknowns ``[f_n | f_t]``)::
+For a balance problem (:mod:`framework.physics.balance`, unknowns ``[f_n | f_t]``)::
 
     G(phi) = min_{f, s} s
       s.t.  A f = 0,  sum f_n = k  (mean normal force 1),  f_n >= 0,
@@ -40,7 +40,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import linprog
 
-from framework.balance import BalanceProblem
+from framework.physics.balance import BalanceProblem
 
 
 class LPSolveError(RuntimeError):

@@ -1,7 +1,7 @@
 """StabilityEstimator ``lp``: exact mu_min of a 2D contact network with HiGHS.
 
 Problem.  Over the backbone's contact forces ``f = [f_n | f_t]``
-(:mod:`framework.balance`): balance ``A f = 0``, ``f_n >= 0``, a
+(:mod:`framework.physics.balance`): balance ``A f = 0``, ``f_n >= 0``, a
 normalisation (mean ``f_n = 1`` inside the LP; the returned certificate is
 rescaled to ``sum f_n = 1``), and the smallest ``mu`` with
 ``|f_t| <= mu f_n`` at every contact.  In 2D the friction cone is two
@@ -67,9 +67,9 @@ from typing import Literal
 import numpy as np
 from pydantic import Field
 
-from framework.balance import balance_problem, check_certificate, unloaded_mask
+from framework.physics.balance import balance_problem, check_certificate, unloaded_mask
 from framework.interfaces import MuMinResult, Params, StabilityEstimator
-from framework.packing import ContactNetwork
+from framework.physics.packing import ContactNetwork
 from framework.plugins import hookimpl
 from plugins.stability.cone_lp import LinprogConeModel, LPSolveError, cone_model
 

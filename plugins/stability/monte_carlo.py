@@ -67,9 +67,9 @@ Phase 2, the search (:func:`mc_search`), from the feasible start.
 
 The answer.  Every trial's true max angle over loaded contacts (above
 ``zero_force`` x max f_n) is checked and the best trial kept.  Its round-off
-is removed by :func:`framework.balance.repair_certificate` (sparse LSQR with
+is removed by :func:`framework.physics.balance.repair_certificate` (sparse LSQR with
 unloaded contacts held at zero) and the forces are checked by
-:func:`framework.balance.check_certificate`: balance residual at most
+:func:`framework.physics.balance.check_certificate`: balance residual at most
 ``CERTIFICATE_RESIDUAL`` = 1e-10 of max f_n (measured ~1e-15), every
 f_n >= 0, a finite ratio.  The same is done for the start, and the lower of
 the two checked ratios is returned, with those forces: ``mu_min`` is always
@@ -98,9 +98,9 @@ import numpy as np
 import scipy.linalg
 from pydantic import Field
 
-from framework.balance import balance_problem, check_certificate, friction_ratio, repair_certificate
+from framework.physics.balance import balance_problem, check_certificate, friction_ratio, repair_certificate
 from framework.interfaces import MuMinResult, Params, StabilityEstimator
-from framework.packing import ContactNetwork
+from framework.physics.packing import ContactNetwork
 from framework.plugins import hookimpl
 
 N_STAGES = 256

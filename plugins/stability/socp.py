@@ -2,7 +2,7 @@
 (cvxpy + clarabel, the optional extra ``socp``), so spheres can follow.
 
 Same problem as :mod:`plugins.stability.lp`: balance ``A f = 0``
-(:mod:`framework.balance`), ``f_n >= 0``, and the smallest mu with
+(:mod:`framework.physics.balance`), ``f_n >= 0``, and the smallest mu with
 ``||f_t|| <= mu f_n`` at every contact (in 2D ``||f_t|| = |f_t|``); the
 certificate is returned with ``sum f_n = 1``.
 
@@ -29,7 +29,7 @@ moved the bracket ~1e-7 below the exact mu_min, so they are rejected unless
 their violations are small.
 
 Certificate.  Each stable solve is repaired into exact forces
-(:func:`framework.balance.repair_certificate`): contacts with
+(:func:`framework.physics.balance.repair_certificate`): contacts with
 ``|f_n| <= zero_force`` of the largest normal force and ``|f_t| <= 1e-6`` of
 it are set to zero, and the balance residual this leaves (of the order of
 the solver tolerance) is removed by the least-norm correction on the
@@ -37,7 +37,7 @@ remaining contacts (sparse LSQR); contacts the correction leaves at a tiny
 negative f_n are unloaded too.  At mu = 0 the repair uses the f_n columns
 only, so a network stable without friction gets exactly 0.  The returned mu_min is the largest
 ``||f_t||/f_n`` of the best repaired forces, checked by
-:func:`framework.balance.check_certificate`; the bisection's lower end is
+:func:`framework.physics.balance.check_certificate`; the bisection's lower end is
 ``info["mu_lower"]`` (a solver decision, not a proof).
 
 Bisection in the angle ``atan(mu)`` over ``[0, atan(mu_max)]`` to ``rtol``
@@ -59,9 +59,9 @@ import warnings
 import numpy as np
 from pydantic import Field
 
-from framework.balance import balance_problem, check_certificate, friction_ratio, repair_certificate
+from framework.physics.balance import balance_problem, check_certificate, friction_ratio, repair_certificate
 from framework.interfaces import MuMinResult, Params, StabilityEstimator
-from framework.packing import ContactNetwork
+from framework.physics.packing import ContactNetwork
 from framework.plugins import hookimpl
 
 

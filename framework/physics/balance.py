@@ -47,7 +47,7 @@ import scipy.sparse
 import scipy.sparse.csgraph
 import scipy.sparse.linalg
 
-from framework.packing import ContactNetwork
+from framework.physics.packing import ContactNetwork
 
 
 class BalanceError(ValueError):
