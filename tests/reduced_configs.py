@@ -52,8 +52,13 @@ def reduce_config(cfg: dict, base_dir: Path = EXPERIMENTS) -> dict:
     cfg = copy.deepcopy(cfg)
     kind = cfg.get("kind")
     if kind == "pipeline":
-        cfg["stages"] = [reduce_config(_read(base_dir / s) if isinstance(s, str) else s, base_dir)
-                         for s in cfg["stages"]]
+        stages = []
+        for s in cfg["stages"]:
+            here = (base_dir / s).parent if isinstance(s, str) else base_dir
+            sub = reduce_config(_read(base_dir / s) if isinstance(s, str) else s, here)
+            # a pipeline file as a stage includes its stages (framework/kinds/pipeline.py)
+            stages += sub["stages"] if sub.get("kind") == "pipeline" else [sub]
+        cfg["stages"] = stages
     elif kind == "jamming_ensemble":
         ns = cfg["n"] if isinstance(cfg["n"], list) else [cfg["n"]]
         cap = TRIALS_SMALL_N if max(ns) <= 6 else TRIALS_LARGE_N if max(ns) >= 64 else TRIALS

@@ -177,6 +177,28 @@ def test_pipeline_stage_from_another_file(db_url, write_yaml, capsys):
     assert "missing.yaml" in capsys.readouterr().err
 
 
+def test_pipeline_file_as_a_stage_includes_its_stages_in_order(db_url, write_yaml, tmp_path, capsys):
+    (tmp_path / "sub").mkdir()
+    write_yaml(SMALL, "sub/ensemble.yaml")
+    write_yaml("name: inner\nkind: pipeline\nstages: [ensemble.yaml, {name: tail, kind: jamming_ensemble, "
+               "seed: 4, n: 6, trials: 4}]\n", "sub/inner.yaml")
+    path = write_yaml("""
+        name: outer
+        kind: pipeline
+        stages:
+          - {name: head, kind: jamming_ensemble, seed: 5, n: 6, trials: 4}
+          - sub/inner.yaml
+        """)
+    cfg = load(path)
+    assert [s["name"] for s in cfg.stages] == ["head", "small", "tail"]   # paths relative to each file
+    assert main(["--db", db_url, "run", str(path), "--no-progress"]) == 0
+    store = Store(db_url)
+    assert all(store.find_experiment(name).status == "done" for name in ("head", "small", "tail"))
+    loop = write_yaml("name: loop\nkind: pipeline\nstages: [loop.yaml]\n", "loop.yaml")
+    assert main(["--db", db_url, "run", str(loop), "--no-progress"]) == 2
+    assert "includes itself" in capsys.readouterr().err
+
+
 def test_frictional_ensemble_runs_from_yaml_and_stores_friction(db_url, write_yaml):
     store = Store(db_url)
     cfg = load(write_yaml("""

@@ -3,8 +3,11 @@
 Each stage is a complete experiment config (its own name and kind), given
 inline or as the path of another YAML file (relative to the pipeline's own
 file); a later stage may read what an earlier one stored (a fit reads an
-ensemble, a prediction reads fits). Every stage is validated before anything
-runs, and each is resumable on its own, like any experiment.
+ensemble, a prediction reads fits). A stage given as the path of another
+pipeline's file includes that pipeline's stages in its place, so a pipeline
+can be built from pipelines (``experiments/paper.yaml``); inline stages are
+never pipelines. Every stage is validated before anything runs, and each is
+resumable on its own, like any experiment.
 """
 from __future__ import annotations
 
@@ -35,17 +38,11 @@ class PipelineConfig(ExperimentConfig):
         kinds = experiment_kinds(registry)
         names = {}
         resolved, problems = [], []
-        for k, stage in enumerate(stages):
-            if isinstance(stage, str):
-                try:
-                    stage = read_yaml(base / stage)
-                except ConfigError as exc:
-                    problems += [(str(k), f"{p} ({base / stage})") for p in exc.problems]
-                    continue
-            stage = json_restore(stage)     # a stored config's "Infinity" is inf again
+        for k, stage in _expand(stages, base, problems):
             resolved.append(stage)
             if stage.get("kind") == "pipeline":
-                problems.append((f"{k}.kind", "a pipeline cannot hold another pipeline"))
+                problems.append((f"{k}.kind", "an inline stage cannot be a pipeline; give the pipeline's YAML "
+                                 "path as the stage to include its stages"))
                 continue
             try:
                 cfg = parse_config(stage, f"stage {k}", kinds, registry)
@@ -58,6 +55,40 @@ class PipelineConfig(ExperimentConfig):
         if problems:
             raise FieldProblems(problems)
         return resolved
+
+
+def _expand(stages, base: Path, problems: list, path: str = "", seen: tuple = ()):
+    """(field path, config) of every stage in order.  A stage given as the
+    path of a pipeline's YAML file contributes that pipeline's stages (its
+    own paths relative to its own file), so ``paper.yaml`` can include
+    ``paper_fig4.yaml``; a file that includes itself, directly or not, is
+    refused.  Problems are appended to ``problems``."""
+    for k, stage in enumerate(stages):
+        where = f"{path}{k}"
+        if isinstance(stage, str):
+            file = (base / stage).resolve()
+            try:
+                stage = read_yaml(base / stage)
+            except ConfigError as exc:
+                problems += [(where, f"{p} ({base / stage})") for p in exc.problems]
+                continue
+            stage = json_restore(stage)     # a stored config's "Infinity" is inf again
+            if isinstance(stage, dict) and stage.get("kind") == "pipeline":
+                if file in seen:
+                    problems.append((where, f"{file} includes itself"))
+                    continue
+                inner = stage.get("stages")
+                if not isinstance(inner, list) or not inner:
+                    problems.append((f"{where}.stages", f"the pipeline in {file} needs a list of stages"))
+                    continue
+                yield from _expand(inner, file.parent, problems, f"{where}.stages.", seen + (file,))
+                continue
+            yield where, stage
+        elif isinstance(stage, dict):
+            yield where, json_restore(stage)
+        else:
+            problems.append((where, f"a stage is a mapping (an experiment config) or a YAML path, "
+                             f"not {type(stage).__name__}"))
 
 
 class Pipeline(ExperimentKind):

@@ -1,4 +1,4 @@
-# expect: stages.0.kind; cannot hold another pipeline
+# expect: stages.0.kind; an inline stage cannot be a pipeline
 name: pipe
 kind: pipeline
 stages:
