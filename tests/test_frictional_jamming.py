@@ -67,6 +67,34 @@ def test_frictional_packings_are_jammed_and_balanced(kt_ratio):
         assert sliding > 0   # the default law leaves sliding contacts at mu = 0.1
 
 
+def frictional_packings(n, mu, count, seed, enumerator):
+    task = EnumerationTask(n=n, diameters=bidisperse_diameters(n), law=CundallStrack({"mu": mu}),
+                           minimizer=Fire(), seed=seed, count=count)
+    return list(enumerator.generate(task))
+
+
+def test_frictional_compress_floor_at_or_below_v_low_is_the_default_protocol():
+    # a floor at v_low stops every relaxation where the protocol stops it anyway
+    ref = frictional_packings(12, 0.1, 3, 5, Jamming())
+    for floor in (1e-16, 1e-17):
+        for a, b in zip(frictional_packings(12, 0.1, 3, 5, Jamming({"compress_floor": floor})), ref):
+            np.testing.assert_array_equal(a.positions, b.positions)
+            np.testing.assert_array_equal(a.angles, b.angles)
+            np.testing.assert_array_equal(a.history["u_t"], b.history["u_t"])
+            assert a.meta["minimizer_steps"] == b.meta["minimizer_steps"]
+
+
+@pytest.mark.parametrize("mu", [1e-3, 1.0])
+def test_frictional_compress_floor_takes_fewer_steps_and_accepts_only_jammed_balanced_states(mu):
+    law = CundallStrack({"mu": mu})
+    ref = frictional_packings(30, mu, 4, 9, Jamming())
+    fast = frictional_packings(30, mu, 4, 9, Jamming({"compress_floor": 1e-9}))
+    for p in fast:
+        check_packing(p, law)      # the accepted state is converged and in the window, as without the floor
+    # the compression phase stops each relaxation at V/N < 1e-9 instead of 1e-16
+    assert sum(p.meta["minimizer_steps"] for p in fast) < sum(p.meta["minimizer_steps"] for p in ref)
+
+
 def test_damped_md_makes_a_jammed_frictional_packing():
     law = CundallStrack({"mu": 0.5})
     (p,) = packings(10, 0.5, 1, seed=2, minimizer=DampedMD())

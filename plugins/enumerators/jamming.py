@@ -136,7 +136,7 @@ def jam_floor(relax, force_kernel, pos, diam, box, lp, mp, v_low, v_high, dphi0,
 
 @njit(cache=False)  # takes kernel arguments; cached through framework.jit.bind
 def jam_frictional(relax, force_kernel, pos, theta, diam, box, lp, state, mp, v_low, v_high, dphi0,
-                   dphi_min, max_cycles):
+                   dphi_min, max_cycles, compress_floor):
     """:func:`jam` for laws with rotations and history: ``theta`` and the
     law's ``state`` are carried through every relaxation.
 
@@ -154,7 +154,14 @@ def jam_frictional(relax, force_kernel, pos, theta, diam, box, lp, state, mp, v_
     N = 128, mu = 10: V/N falling by 7% per 1e5 FIRE steps, no contact
     sliding) and the next steps of the search settle the question.  Only
     the accepted state must be converged, and it always is: an unconverged
-    state at or below v_high still ends the trial as not converged."""
+    state at or below v_high still ends the trial as not converged.
+
+    ``compress_floor`` as in :func:`jam_floor`: until the first
+    decompression a relaxation stops once V/N < ``compress_floor`` and the
+    state is compressed (``compress_floor = v_low`` is the protocol above).
+    The state carried into the next compression then keeps overlaps of
+    relative size up to sqrt(2 compress_floor) and their tangential springs,
+    which the next relaxation goes on relaxing."""
     n = pos.shape[0]
     phi = disk_fraction(diam, box)
     dphi = dphi0
@@ -162,8 +169,9 @@ def jam_frictional(relax, force_kernel, pos, theta, diam, box, lp, state, mp, v_
     total = 0
     e = 0.0
     same = 0
+    floor = max(compress_floor, v_low)
     for cycle in range(max_cycles):
-        e, fmax, steps, code = relax(force_kernel, pos, theta, diam, box, lp, state, mp, v_low)
+        e, fmax, steps, code = relax(force_kernel, pos, theta, diam, box, lp, state, mp, floor)
         total += steps
         v = e / n
         if code == 2 and v <= v_high:
@@ -172,7 +180,10 @@ def jam_frictional(relax, force_kernel, pos, theta, diam, box, lp, state, mp, v_
             return OVERFLOW, e, cycle + 1, total
         if code == 0 and v_low < v < v_high:
             return JAMMED, e, cycle + 1, total
-        direction, dphi, same = next_step(v, v_low, direction, dphi, dphi0, same, REGROW)
+        # below the floor: compress (with floor = v_low, v < v_low already)
+        direction, dphi, same = next_step(v if code != 1 else 0.0, v_low, direction, dphi, dphi0, same, REGROW)
+        if direction < 0.0:
+            floor = v_low
         if dphi < dphi_min:
             return STEP_TOO_SMALL, e, cycle + 1, total
         phi = rescale(pos, box, phi, phi + direction * dphi)
@@ -187,11 +198,11 @@ class JammingParams(Params):
     dphi_min: float = Field(1e-15, gt=0.0, description="give up when the step falls below this")
     max_cycles: int = Field(100_000, ge=1, description="largest number of relaxations per trial")
     compress_floor: float | None = Field(
-        None, gt=0.0, description="frictionless laws: until the first decompression a relaxation stops once "
-        "V/N < compress_floor, the state being compressed anyway (jamming.jam_floor); None: v_low, the "
-        "protocol of Gao et al. (below v_low it changes nothing). 1e-7 takes 22% fewer FIRE steps at N = 6; "
-        "N_s and the family frequencies stay the same and 99.8% of seeds end in the same family, but the "
-        "packings are not the same bit for bit (docs/performance.md). Laws with rotations ignore it")
+        None, gt=0.0, description="until the first decompression a relaxation stops once V/N < "
+        "compress_floor, the state being compressed anyway (jamming.jam_floor, jamming.jam_frictional); None: "
+        "v_low, the protocol of Gao et al. (below v_low it changes nothing). Frictionless, N = 6: 1e-7 takes "
+        "22% fewer FIRE steps, N_s and the family frequencies stay the same and 99.8% of seeds end in the same "
+        "family. The packings are not the same bit for bit; docs/performance.md has the comparisons")
 
     @model_validator(mode="after")
     def _window(self):
@@ -238,7 +249,8 @@ class Jamming(Enumerator):
             theta = np.zeros(task.n)
             state = law.new_state(task.n)
             status, e, cycles, steps = run(pos, theta, task.diameters, box, lp, state, mp, p.v_low, p.v_high,
-                                           p.dphi, p.dphi_min, p.max_cycles)
+                                           p.dphi, p.dphi_min, p.max_cycles,
+                                           p.v_low if p.compress_floor is None else p.compress_floor)
             packing = Packing(wrap(pos, box), task.diameters, box, energy=float(e), mu=mu, angles=theta,
                               history=law.history_of(state, pos, box), meta=meta)
             packing = packing.with_(contact_forces=law.contact_forces(packing))
