@@ -22,6 +22,7 @@ from __future__ import annotations
 import importlib.util
 import json
 import math
+import textwrap
 
 import numpy as np
 import pytest
@@ -506,14 +507,15 @@ def test_kind_stores_branches_points_and_volumes(db_url, registry, monkeypatch, 
         """, "jam.yaml")
     fe.run_experiment(load_config(jam, kinds, registry), store, progress=False, registry=registry)
     fam = store.packings(store.find_experiment("jam6").id, saddle_order=0)[0].family
-    cfg = load_config(write_yaml(f"""
+    sn_yaml = textwrap.dedent(f"""
         name: sn
         kind: spring_network
         parents: {{experiment: jam6, families: [{fam}]}}
         orders: [1]
         enumerator: {{name: spring_network, params: {{ds: 0.02}}}}
         mu_grid: {{low: 1.0e-3, high: 1.0, points: 7}}
-        """, "sn.yaml"), kinds, registry)
+        """)
+    cfg = load_config(write_yaml(sn_yaml, "sn.yaml"), kinds, registry)
     exp = fe.run_experiment(cfg, store, progress=False, registry=registry)
     cols, rows = store.sql("select count(*), sum(genuine), sum(n_points) from branches where experiment_id = :e",
                            {"e": exp.id})
@@ -539,6 +541,16 @@ def test_kind_stores_branches_points_and_volumes(db_url, registry, monkeypatch, 
     assert sum(v for _, v in zeros) == events
     row = store.packings(exp.id)[0]
     assert row.saddle_order == 1 and row.n_contacts == 2 * row.n_prime - 2
+    # the same branches traced in shares of 4 per work unit: the same rows, the same volumes
+    split = load_config(write_yaml(sn_yaml.replace("name: sn", "name: sn_split") + "branches_per_unit: 4\n",
+                                   "sn_split.yaml"), kinds, registry)
+    exp2 = fe.run_experiment(split, store, progress=False, registry=registry)
+    _, units = store.sql("select count(*) from work_units where experiment_id = :e", {"e": exp2.id})
+    assert units[0][0] == math.ceil(n_br / 4) > 1
+    q = "select broken, n_points, measure from branches where experiment_id = :e order by broken"
+    assert store.sql(q, {"e": exp2.id})[1] == store.sql(q, {"e": exp.id})[1]
+    q = "select measure, mu, volume from volumes where experiment_id = :e and m = 1 order by measure, mu"
+    assert store.sql(q, {"e": exp2.id})[1] == vol
 
 
 # -- Cundall-Strack packings on the m = 1 lines ----------------------------------------

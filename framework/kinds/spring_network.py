@@ -5,8 +5,10 @@ Parents come from a stored ``jamming_ensemble`` experiment, by name
 (``parents: {experiment: n6_frictionless, m: 0, one_per_family: true}``):
 one packing per distinct family (the lowest packing id), or every packing.
 
-Work units: one per (parent, m).  ``execute`` traces all binom(N_c^0, m)
-branches of the parent with the ``spring_network`` enumerator, computes
+Work units: one per (parent, m) and share of at most ``branches_per_unit``
+of its binom(N_c^0, m) branches (m = 2 shares first, the longest work first,
+so that both workers stay busy to the end).  ``execute`` traces the unit's
+branches with the ``spring_network`` enumerator, computes
 mu_min of every node with the chosen StabilityEstimator (on the kept
 contacts, built directly: they sit exactly at r = s), and integrates each
 branch's V(mu) on the experiment's mu grid (:mod:`framework.physics.volumes`, for
@@ -95,6 +97,9 @@ class SpringNetworkConfig(ExperimentConfig):
         [SlopeFit()], max_length=LIST_MAX, description="mu ranges of the small-mu fits of log V_m^(1/m) against log mu (one or a list)")
     prefactor_mu: float = Field(1e-3, gt=0.0, description="mu at which V_m(mu) / mu^m is reported "
                                                          "(observable volume_prefactor; log-log interpolation)")
+    branches_per_unit: int = Field(
+        16, ge=1, le=TRIALS_MAX, description="branches of one (parent, m) traced in one work unit: smaller "
+        "units balance the workers, larger ones store less often (the results do not depend on it)")
 
     @field_validator("slope_fit", mode="before")
     @classmethod
@@ -156,13 +161,20 @@ class SpringNetworkKind(ExperimentKind):
 
     def units(self, cfg, store):
         out = []
-        for row in _parent_rows(cfg, store):
-            for m in cfg.orders:
+        rows = _parent_rows(cfg, store)
+        for m in sorted(cfg.orders, reverse=True):      # m = 2 sheets cost most: hand them out first
+            for row in rows:
                 p = row_packing(row)
-                out.append(Unit(f"parent={row.id}/m={m}", int(row.id), {
-                    "parent_id": int(row.id), "family": row.family, "m": m,
-                    "positions": p.positions.tolist(), "diameters": p.diameters.tolist(),
-                    "box": p.box.tolist()}))
+                # an m = 0 parent has N_c = N_c^0 backbone contacts, the ones the branches break
+                total = math.comb(int(row.n_contacts), m)
+                step = cfg.branches_per_unit
+                for first in range(0, total, step):
+                    count = min(step, total - first)
+                    key = f"parent={row.id}/m={m}" + ("" if count == total else f"/branches={first}-{first + count}")
+                    out.append(Unit(key, int(row.id), {
+                        "parent_id": int(row.id), "family": row.family, "m": m, "first": first, "count": count,
+                        "n_contacts": int(row.n_contacts), "positions": p.positions.tolist(),
+                        "diameters": p.diameters.tolist(), "box": p.box.tolist()}))
         return out
 
     # -- compute -----------------------------------------------------------
@@ -176,8 +188,12 @@ class SpringNetworkKind(ExperimentKind):
             minimizer = cfg.minimizer.create("minimizer", registry)
             law = registry.create("contact_law", "frictionless")
         mu = log_mu_grid(cfg.mu_grid.low, cfg.mu_grid.high, cfg.mu_grid.points)
+        k = enum.system(parent).k
+        if k != pl["n_contacts"]:
+            raise RuntimeError(f"parent {pl['parent_id']}: the unit was planned for {pl['n_contacts']} contacts, "
+                               f"the constraint system has {k}")
         branches = []
-        for br in enum.trace_parent(parent, pl["m"], minimizer, law):
+        for br in enum.trace_parent(parent, pl["m"], minimizer, law, pl["first"], pl["count"]):
             branches.append(self._evaluate(br, estimator, mu, cfg.measures, enum.params))
         return {"parent_id": pl["parent_id"], "family": pl["family"], "m": pl["m"],
                 "n_contacts": branches[0]["system"].k if branches else 0, "branches": branches,
@@ -290,6 +306,8 @@ class SpringNetworkKind(ExperimentKind):
         mu = log_mu_grid(cfg.mu_grid.low, cfg.mu_grid.high, cfg.mu_grid.points)
         with store.sessions() as s:
             rows = list(s.scalars(select(BranchRow).where(BranchRow.experiment_id == experiment.id)))
+        # sums in a fixed order (parent, m, broken set), whatever order the workers stored them in
+        rows.sort(key=lambda r: (r.parent_packing_id, r.m, tuple(r.broken)))
         summary = {"orders": {}}
         with store.transaction() as s:
             s.query(VolumeRow).filter(VolumeRow.experiment_id == experiment.id).delete()

@@ -134,10 +134,14 @@ class SpringNetwork(Enumerator):
         return tracer_cls(system, self.params, self._jammer(system, minimizer, law)).trace()
 
     def trace_parent(self, parent: Packing, m: int, minimizer: Minimizer | None = None,
-                     law=None) -> Iterator[BranchTrace]:
-        """Every branch of order m of one parent, in the order of :func:`broken_sets`."""
+                     law=None, first: int = 0, count: int | None = None) -> Iterator[BranchTrace]:
+        """The branches of order m of one parent, in the order of
+        :func:`broken_sets`: all of them, or the ``count`` from index
+        ``first`` on (one work unit's share; each branch is traced on its own,
+        so a share gives the same branches as the whole)."""
         base = self.system(parent)
-        for broken in broken_sets(base.k, m):
+        sets = broken_sets(base.k, m)
+        for broken in sets[first:len(sets) if count is None else first + count]:
             yield self.trace(base.with_broken(broken), minimizer, law)
 
     def generate(self, task: EnumerationTask) -> Iterator[Packing]:
