@@ -38,7 +38,7 @@ class PipelineConfig(ExperimentConfig):
         kinds = experiment_kinds(registry)
         names = {}
         resolved, problems = [], []
-        for k, stage in _expand(stages, base, problems):
+        for k, stage in expand_stages(stages, base, problems):
             resolved.append(stage)
             if stage.get("kind") == "pipeline":
                 problems.append((f"{k}.kind", "an inline stage cannot be a pipeline; give the pipeline's YAML "
@@ -57,7 +57,7 @@ class PipelineConfig(ExperimentConfig):
         return resolved
 
 
-def _expand(stages, base: Path, problems: list, path: str = "", seen: tuple = ()):
+def expand_stages(stages, base: Path, problems: list, path: str = "", seen: tuple = ()):
     """(field path, config) of every stage in order.  A stage given as the
     path of a pipeline's YAML file contributes that pipeline's stages (its
     own paths relative to its own file), so ``paper.yaml`` can include
@@ -81,7 +81,7 @@ def _expand(stages, base: Path, problems: list, path: str = "", seen: tuple = ()
                 if not isinstance(inner, list) or not inner:
                     problems.append((f"{where}.stages", f"the pipeline in {file} needs a list of stages"))
                     continue
-                yield from _expand(inner, file.parent, problems, f"{where}.stages.", seen + (file,))
+                yield from expand_stages(inner, file.parent, problems, f"{where}.stages.", seen + (file,))
                 continue
             yield where, stage
         elif isinstance(stage, dict):

@@ -40,7 +40,12 @@ def _resolve_base(base, base_dir) -> dict:
         base = read_yaml(path)
         base_dir = path.parent
     if base.get("kind") == "pipeline":
-        stages = [read_yaml(Path(base_dir or ".") / st) if isinstance(st, str) else st for st in base.get("stages", [])]
+        from framework.kinds.pipeline import expand_stages
+
+        problems = []
+        stages = [st for _, st in expand_stages(base.get("stages", []), Path(base_dir or "."), problems)]
+        if problems:
+            raise FieldProblems([(f"base.stages.{where}", msg) for where, msg in problems])
         base = {**base, "stages": stages}
     return base
 

@@ -23,6 +23,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from framework.jit import bind
 from plugins.contact_laws.frictionless import forces_all_pairs
 from plugins.enumerators.jamming import JAMMED, STATUS, jam
 from plugins.enumerators.spring_constraints import ConstraintSystem
@@ -83,6 +84,9 @@ class SpringJammer:
                  v_low: float, v_high: float, dphi: float, dphi_min: float, max_cycles: int):
         self.system = system
         self.relax, self.mp = relax, min_params
+        # the protocol loop specialised for this relax and the spring kernel, cached across
+        # processes (framework/jit.py; called directly, jam compiles again in every process)
+        self.jam = bind(jam, relax, spring_network_forces)
         self.stiffness = stiffness
         self.window = (v_low, v_high)
         self.dphi, self.dphi_min, self.max_cycles = dphi, dphi_min, max_cycles
@@ -107,9 +111,8 @@ class SpringJammer:
         sysm = self.system
         pos, box = self.full_state(u_start)
         lp = spring_params(sysm, lam, self.stiffness)
-        status, e, cycles, steps = jam(self.relax, spring_network_forces, pos, sysm.parent.diameters, box,
-                                       lp, self.mp, self.window[0], self.window[1], self.dphi,
-                                       self.dphi_min, self.max_cycles)
+        status, e, cycles, steps = self.jam(pos, sysm.parent.diameters, box, lp, self.mp, self.window[0],
+                                            self.window[1], self.dphi, self.dphi_min, self.max_cycles)
         info = {"energy": float(e), "cycles": int(cycles), "minimizer_steps": int(steps)}
         if status != JAMMED:
             return None, {**info, "failure": f"jam:{STATUS[status]}"}
