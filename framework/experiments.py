@@ -45,6 +45,14 @@ class ExperimentKind(ABC):
     def units(self, cfg: ExperimentConfig, store: Store) -> list[Unit]:
         """All work units of ``cfg`` (may read earlier experiments' rows)."""
 
+    def schedule(self, cfg: ExperimentConfig, units: list[Unit]) -> list[Unit]:
+        """The order in which ``units`` (those not done yet) are handed to the
+        executor.  Handing out the longest first keeps every worker busy to
+        the end; nothing may depend on it (a unit's seed, its results and
+        every label or sum over units follow :meth:`units`).  Default: as
+        :meth:`units` lists them."""
+        return units
+
     @abstractmethod
     def execute(self, cfg: ExperimentConfig, unit: Unit, registry: Registry) -> Any:
         """Compute one unit; pure and deterministic in ``unit.seed``."""
@@ -174,7 +182,7 @@ def run_experiment(cfg: ExperimentConfig, store: Store, executor=None, progress:
             while True:
                 done = store.done_units(exp.id)
                 _advance(bar, len(done))
-                todo = [u for u in units if u.key not in done]
+                todo = kind.schedule(cfg, [u for u in units if u.key not in done])
                 if not todo:
                     break
                 dispatched: deque = deque()

@@ -228,3 +228,26 @@ def test_tradeoff_legend_names_only_the_differing_params():
                 {"label": "fire dt 0.1"}]
     assert _short_labels(settings) == ["lp", "monte_carlo n_moves=1000", "monte_carlo n_moves=10000",
                                        "fire dt 0.1"]
+
+
+def test_ensemble_units_are_handed_out_largest_n_and_mu_first_without_changing_seeds(db_url, write_yaml):
+    from framework.experiments import experiment_kinds
+
+    cfg = load(write_yaml("""
+        name: sched
+        kind: jamming_ensemble
+        seed: 7
+        n: [6, 12]
+        mu: [0.01, 1.0, 0.1]
+        trials: 4
+        trials_per_unit: 2
+        contact_law: cundall_strack
+        """))
+    kind = experiment_kinds()["jamming_ensemble"]
+    units = kind.units(cfg, Store(db_url))
+    order = kind.schedule(cfg, units)
+    assert sorted(u.key for u in order) == sorted(u.key for u in units)
+    assert [(u.payload["n"], u.payload["mu"]) for u in order][::2] == [
+        (12, 1.0), (12, 0.1), (12, 0.01), (6, 1.0), (6, 0.1), (6, 0.01)]
+    seeds = {u.key: u.seed for u in units}
+    assert all(seeds[u.key] == u.seed for u in order)     # a unit's seed follows its key, not its turn

@@ -168,6 +168,13 @@ class JammingEnsemble(ExperimentKind):
                     out.append(Unit(f"n={n}/mu={mu!r}/u={u}", seed, {"n": n, "mu": mu, "count": count}))
         return out
 
+    def schedule(self, cfg, units):
+        """Largest N first, then largest mu: a packing costs more the larger
+        both are (docs/performance.md), so the slowest units start first and
+        the run does not end on one worker's long tail."""
+        rank = {mu: k for k, mu in enumerate(sorted(cfg.mu))}
+        return sorted(units, key=lambda u: (-u.payload["n"], -rank[u.payload["mu"]]))
+
     def execute(self, cfg, unit, registry):
         n, mu = unit.payload["n"], unit.payload["mu"]
         law = _law_for(cfg, mu, registry)
