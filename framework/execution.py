@@ -23,18 +23,6 @@ class SerialExecutor:
             yield fn(kind, cfg_json, u)
 
 
-def _first_here(fn, kind, cfg_json, units):
-    """Run the first unit in this process before fanning out: numba compiles
-    (and writes its on-disk cache) once here instead of in every worker at the
-    same moment, which wastes cores and can race on the cache index. Yields the
-    first result, then the iterator of the remaining units."""
-    units = iter(units)
-    for first in units:
-        yield fn(kind, cfg_json, first)
-        break
-    yield units
-
-
 def _windowed(submit, units, window: int):
     """Results of ``submit(unit).result()`` in the order of ``units``, keeping at
     most ``window`` units in flight. ``units`` is consumed lazily: the run
@@ -77,13 +65,16 @@ class ProcessExecutor:
         self.workers = workers or os.cpu_count() or 1
 
     def map(self, fn, kind, cfg_json, units):
-        *first, rest = _first_here(fn, kind, cfg_json, units)
-        yield from first
+        # Every unit goes to the pool, the first too: running one here first (to
+        # compile once) left a worker idle for the whole of the first unit, the
+        # longest one when kinds hand out the longest first (ExperimentKind.schedule).
+        # Kernels load from numba's cache and framework/jit.py's; on a cold cache
+        # the workers compile side by side once, and both caches write atomically.
         # numba threads would oversubscribe the cores the pool already uses
         os.environ.setdefault("NUMBA_NUM_THREADS", "1")
         with ProcessPoolExecutor(max_workers=self.workers, initializer=_watch_parent,
                                  initargs=(os.getpid(),)) as pool:
-            yield from _windowed(lambda u: pool.submit(fn, kind, cfg_json, u), rest, 2 * self.workers)
+            yield from _windowed(lambda u: pool.submit(fn, kind, cfg_json, u), units, 2 * self.workers)
 
 
 class DaskExecutor:
@@ -100,8 +91,6 @@ class DaskExecutor:
             from dask.distributed import Client, LocalCluster
         except ImportError:
             raise RuntimeError("the dask executor needs dask[distributed]: pip install 'frictional-families[dask]'") from None
-        *first, units = _first_here(fn, kind, cfg_json, units)
-        yield from first
         if self.scheduler:
             client = Client(self.scheduler)
             cluster = None
