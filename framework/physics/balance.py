@@ -1,40 +1,74 @@
-"""Force and torque balance of a contact network's backbone.
+"""Force and torque balance of a contact network's backbone, in d = 2 or 3.
 
 Conventions
 -----------
-* Only the backbone enters: disks with ``network.alive`` (non-rattlers) and
-  contacts with ``network.backbone`` (both disks alive).  ``contacts`` are
-  indices into ``network.pairs``; ``disks`` are indices into the disks.
-* Contact c joins disks i < j with the unit normal ``n = r_ij / |r_ij|`` from
-  i to j (``r_ij`` is the branch vector of :class:`ContactNetwork`, image
-  shift included) and the tangent ``t = (-n_y, n_x)`` (n rotated by +90 deg).
-* Unknowns, per contact, are ``f_n`` and ``f_t``; the force *on j* is
-  ``f_n n + f_t t`` and the force on i is its opposite, so ``f_n > 0`` is
-  repulsive.  The column order is ``[f_n (k) | f_t (k)]``.
-* Torque (z component) about each disk's centre.  The contact point lies at
-  ``+(d_i/2) n`` from i and at ``-(d_j/2) n`` from j, so with the 2D cross
-  product ``a x b = a_x b_y - a_y b_x`` and ``n x t = 1``::
+* Only the backbone enters: particles with ``network.alive`` (non-rattlers)
+  and contacts with ``network.backbone`` (both particles alive).
+  ``contacts`` are indices into ``network.pairs``; ``disks`` are indices into
+  the particles.  d is the network's (the width of its positions).
+* Contact c joins particles i < j with the unit normal ``n = r_ij / |r_ij|``
+  from i to j (``r_ij`` is the branch vector of :class:`ContactNetwork`,
+  image shift included) and an orthonormal tangent basis:
 
-      tau_j = (-(d_j/2) n) x ( f_n n + f_t t) = -(d_j/2) f_t
-      tau_i = (+(d_i/2) n) x (-f_n n - f_t t) = -(d_i/2) f_t
+  - 2D: ``t = (-n_y, n_x)`` (n rotated by +90 deg);
+  - 3D: ``t1, t2`` from n by the branch-free construction of Duff et al.,
+    "Building an orthonormal basis, revisited", JCGT 6(1) 2017
+    (:func:`tangent_basis`): with ``s = copysign(1, n_z)``,
+    ``a = -1 / (s + n_z)``, ``b = n_x n_y a``::
 
-  both disks of a pair receive ``-(d/2) f_t`` with their own diameter d.  The
-  lever arm is the radius (not the overlap-corrected distance to the
-  contact point): the difference is of the order of the overlap, 1e-8 at
-  jamming onset, and the torque rows of a disk are all scaled by its own
-  radius, so feasibility does not depend on this choice.
-* Row order: ``[F_x of every backbone disk | F_y | torque]``; a frictionless
-  problem (``frictional=False``) has only the two force blocks and only the
-  ``f_n`` columns.
-* In a periodic cell the force rows of all disks sum to zero identically
-  (every contact is an action-reaction pair), so the rank is at most
-  ``rows - 2``.
+        t1 = (1 + s n_x^2 a, s b, -s n_x),   t2 = (b, s + n_y^2 a, -n_y)
 
-The matrix is stored as a :class:`scipy.sparse.csr_matrix` (4 non-zeros per
-contact column in the force rows, 2 in the torque rows), so N = 1024 costs
-kilobytes.  :meth:`BalanceProblem.rank` and :meth:`BalanceProblem.null_space`
-use a dense SVD and are meant for analysis and for the Monte Carlo
-estimator's null-space basis; their rank tolerance is stated there.
+    a function of n alone (deterministic, the same for the same contact),
+    accurate to round-off for every n (no division by a small number: the
+    denominator is at least 1), and right-handed: ``n x t1 = t2``,
+    ``n x t2 = -t1``.
+
+* Unknowns, per contact, are ``f_n`` and the d - 1 tangential components;
+  the force *on j* is ``f_n n + f_t t`` (2D) or ``f_n n + f_1 t1 + f_2 t2``
+  (3D) and the force on i is its opposite, so ``f_n > 0`` is repulsive.  The
+  column order is ``[f_n (k) | f_t (k)]`` in 2D and
+  ``[f_n (k) | f_1 (k) | f_2 (k)]`` in 3D.
+* Torque about each particle's centre (the z component in 2D, a 3-vector in
+  3D).  The contact point lies at ``+(d_i/2) n`` from i and at ``-(d_j/2) n``
+  from j, so with ``F_t`` the tangential force on j::
+
+      tau_j = (-(d_j/2) n) x ( f_n n + F_t) = -(d_j/2) n x F_t
+      tau_i = (+(d_i/2) n) x (-f_n n - F_t) = -(d_i/2) n x F_t
+
+  both particles of a pair receive ``-(d/2) n x F_t`` with their own
+  diameter d: ``-(d/2) f_t`` in 2D (``n x t = 1``) and
+  ``-(d/2) (f_1 t2 - f_2 t1)`` in 3D.  The lever arm is the radius (not the
+  overlap-corrected distance to the contact point): the difference is of
+  the order of the overlap, 1e-8 at jamming onset, and the torque rows of a
+  particle are all scaled by its own radius, so feasibility does not depend
+  on this choice.
+* Row order: the d force blocks then the torque blocks, one row per backbone
+  particle in each: ``[F_x | F_y | tau]`` in 2D,
+  ``[F_x | F_y | F_z | tau_x | tau_y | tau_z]`` in 3D.  A frictionless problem
+  (``frictional=False``) has only the d force blocks and only the ``f_n``
+  columns.
+* In a periodic cell the force rows of all particles sum to zero identically,
+  component by component (every contact is an action-reaction pair: each
+  column's force entries sum to zero, Newton III), so the rank is at most
+  ``rows - d``: the d global translations are zero modes.  There is no
+  rotational zero mode (a periodic cell is not invariant under rotation).
+  In 3D a backbone sphere with exactly two contacts adds one more identity
+  among its rows (its torque about the chord of its contact points), see
+  :attr:`ContactNetwork.free_spins`.
+* Full-length tangential forces (:meth:`BalanceProblem.split`,
+  :func:`check_certificate`, ``MuMinResult.f_t``) are ``(k,)`` along t in 2D
+  and lab-frame vectors ``(k, 3)`` in the tangent plane in 3D
+  (``f_1 t1 + f_2 t2``), the convention of ``Packing.contact_forces``; the
+  basis components appear only inside the balance vector.  The Coulomb
+  condition is ``|f_t| <= mu f_n`` with the Euclidean norm: in 3D a
+  second-order cone.
+
+The matrix is stored as a :class:`scipy.sparse.csr_matrix` (2d non-zeros per
+contact column in the force rows, 2 (2D) or 6 (3D) in the torque rows), so
+N = 1024 costs kilobytes.  :meth:`BalanceProblem.rank` and
+:meth:`BalanceProblem.null_space` use a dense SVD and are meant for analysis
+and for the Monte Carlo estimator's null-space basis; their rank tolerance
+is stated there.
 """
 from __future__ import annotations
 
@@ -92,17 +126,44 @@ def _check_connected(network: ContactNetwork, contacts: np.ndarray, disks: np.nd
             "mu_min with a single force normalisation is only defined for a connected backbone")
 
 
+def tangent_basis(normals: np.ndarray) -> np.ndarray:
+    """Orthonormal tangents of unit normals (k, d): shape (k, d - 1, d).
+
+    2D: ``t = (-n_y, n_x)``.  3D: ``t1, t2`` of Duff et al. (2017), see the
+    module docstring; ``(n, t1, t2)`` is right-handed."""
+    n = np.asarray(normals, dtype=np.float64)
+    if n.shape[1] == 2:
+        return np.stack([-n[:, 1], n[:, 0]], axis=1)[:, None, :]
+    nx, ny, nz = n[:, 0], n[:, 1], n[:, 2]
+    sign = np.copysign(1.0, nz)
+    a = -1.0 / (sign + nz)
+    b = nx * ny * a
+    t1 = np.stack([1.0 + sign * nx * nx * a, sign * b, -sign * nx], axis=1)
+    t2 = np.stack([b, sign + ny * ny * a, -ny], axis=1)
+    return np.stack([t1, t2], axis=1)
+
+
+def _cross_normal(normals: np.ndarray, tangents: np.ndarray) -> np.ndarray:
+    """``n x t_a`` for each tangent, (k, d - 1, torque components): in 2D
+    (k, 1, 1) ones (the z component of n x t), in 3D (k, 2, 3): t2 and -t1."""
+    if normals.shape[1] == 2:
+        return np.ones((len(normals), 1, 1))
+    return np.stack([tangents[:, 1], -tangents[:, 0]], axis=1)
+
+
 @dataclass(frozen=True)
 class BalanceProblem:
-    """The linear map from contact forces to net force/torque on each disk.
+    """The linear map from contact forces to net force/torque on each particle.
 
     ``matrix @ np.concatenate([f_n, f_t])`` gives ``[F_x | F_y | tau]`` of the
-    backbone disks (``[F_x | F_y]`` and only ``f_n`` when not frictional).
+    backbone disks in 2D, ``matrix @ np.concatenate([f_n, f_1, f_2])`` gives
+    ``[F_x | F_y | F_z | tau_x | tau_y | tau_z]`` in 3D (only the force
+    blocks and only ``f_n`` when not frictional).
     """
 
     contacts: np.ndarray   # (k,) indices into network.pairs
     disks: np.ndarray      # (n',) indices of non-rattlers, the row blocks' order
-    normals: np.ndarray    # (k, 2) unit normals i -> j
+    normals: np.ndarray    # (k, d) unit normals i -> j
     matrix: scipy.sparse.csr_matrix
     frictional: bool
     n_contacts_total: int  # len(network.pairs), for full-length force arrays
@@ -118,6 +179,21 @@ class BalanceProblem:
     @property
     def n_unknowns(self) -> int:
         return self.matrix.shape[1]
+
+    @property
+    def d(self) -> int:
+        """The dimension, 2 or 3."""
+        return int(self.normals.shape[1])
+
+    @property
+    def n_tangential(self) -> int:
+        """Tangential components per contact among the unknowns: d - 1, 0 if not frictional."""
+        return self.d - 1 if self.frictional else 0
+
+    @cached_property
+    def tangents(self) -> np.ndarray:
+        """(k, d - 1, d) orthonormal tangent basis of each contact (:func:`tangent_basis`)."""
+        return tangent_basis(self.normals)
 
     @cached_property
     def dense(self) -> np.ndarray:
@@ -143,23 +219,40 @@ class BalanceProblem:
         return null_space_basis(self.dense)
 
     def split(self, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Backbone vector ``[f_n | f_t]`` -> full-length ``(f_n, f_t)`` ordered
-        like ``network.pairs`` (zero on contacts off the backbone)."""
+        """Backbone vector ``[f_n | f_t...]`` -> full-length ``(f_n, f_t)``
+        ordered like ``network.pairs`` (zero on contacts off the backbone):
+        ``f_t`` (K,) along t in 2D, (K, 3) lab-frame vectors in 3D."""
         f = np.asarray(f, dtype=np.float64)
         fn = np.zeros(self.n_contacts_total)
-        ft = np.zeros(self.n_contacts_total)
         fn[self.contacts] = f[:self.k]
+        if self.d == 2:
+            ft = np.zeros(self.n_contacts_total)
+            if self.frictional:
+                ft[self.contacts] = f[self.k:]
+            return fn, ft
+        ft = np.zeros((self.n_contacts_total, 3))
         if self.frictional:
-            ft[self.contacts] = f[self.k:]
+            comps = f[self.k:].reshape(2, self.k)
+            ft[self.contacts] = comps[0][:, None] * self.tangents[:, 0] + comps[1][:, None] * self.tangents[:, 1]
         return fn, ft
 
     def gather(self, f_n: np.ndarray, f_t: np.ndarray | None = None) -> np.ndarray:
-        """Full-length ``(f_n, f_t)`` -> backbone vector ``[f_n | f_t]``."""
+        """Full-length ``(f_n, f_t)`` -> backbone vector ``[f_n | f_t...]``.
+
+        In 3D ``f_t`` is (K, 3) lab vectors and enters as its components
+        ``f_t . t1, f_t . t2``: a part along n is not tangential and is
+        dropped here (:func:`check_certificate` reports it)."""
         fn = np.asarray(f_n, dtype=np.float64)[self.contacts]
         if not self.frictional:
             return fn
-        ft = np.zeros(self.k) if f_t is None else np.asarray(f_t, dtype=np.float64)[self.contacts]
-        return np.concatenate([fn, ft])
+        if self.d == 2:
+            ft = np.zeros(self.k) if f_t is None else np.asarray(f_t, dtype=np.float64)[self.contacts]
+            return np.concatenate([fn, ft])
+        if f_t is None:
+            return np.concatenate([fn, np.zeros(2 * self.k)])
+        ft = np.asarray(f_t, dtype=np.float64).reshape(-1, 3)[self.contacts]
+        comps = np.einsum("kc,kac->ak", ft, self.tangents)
+        return np.concatenate([fn, comps.ravel()])
 
 
 def null_space_basis(a: np.ndarray) -> np.ndarray:
@@ -191,7 +284,8 @@ def balance_problem(network: ContactNetwork, frictional: bool = True,
     pj = local[network.pairs[contacts, 1]]
     nrm = np.asarray(network.branch, dtype=np.float64)[contacts] / \
         np.asarray(network.distances, dtype=np.float64)[contacts, None]
-    tng = np.stack([-nrm[:, 1], nrm[:, 0]], axis=1)
+    dim = nrm.shape[1]
+    tng = tangent_basis(nrm)
     cols = np.arange(k)
 
     rows, cs, vals = [], [], []
@@ -200,19 +294,26 @@ def balance_problem(network: ContactNetwork, frictional: bool = True,
         rows.append(r), cs.append(c), vals.append(v)
 
     # normal force columns: +n on j, -n on i
-    for comp in (0, 1):
+    for comp in range(dim):
         put(comp * nd + pj, cols, nrm[:, comp])
         put(comp * nd + pi, cols, -nrm[:, comp])
-    n_rows = 2 * nd
+    n_rows = dim * nd
     n_cols = k
     if frictional:
-        for comp in (0, 1):
-            put(comp * nd + pj, k + cols, tng[:, comp])
-            put(comp * nd + pi, k + cols, -tng[:, comp])
+        n_t, n_tau = dim - 1, dim * (dim - 1) // 2
+        for a in range(n_t):
+            for comp in range(dim):
+                put(comp * nd + pj, (1 + a) * k + cols, tng[:, a, comp])
+                put(comp * nd + pi, (1 + a) * k + cols, -tng[:, a, comp])
         d = np.asarray(network.diameters, dtype=np.float64)
-        put(2 * nd + pi, k + cols, -0.5 * d[network.pairs[contacts, 0]])
-        put(2 * nd + pj, k + cols, -0.5 * d[network.pairs[contacts, 1]])
-        n_rows, n_cols = 3 * nd, 2 * k
+        ri = 0.5 * d[network.pairs[contacts, 0]]
+        rj = 0.5 * d[network.pairs[contacts, 1]]
+        lever = _cross_normal(nrm, tng)   # n x t_a: (k, 1, 1) ones in 2D, (k, 2, 3) in 3D
+        for a in range(n_t):
+            for comp in range(n_tau):
+                put((dim + comp) * nd + pi, (1 + a) * k + cols, -ri * lever[:, a, comp])
+                put((dim + comp) * nd + pj, (1 + a) * k + cols, -rj * lever[:, a, comp])
+        n_rows, n_cols = (dim + n_tau) * nd, dim * k
     mat = scipy.sparse.csr_matrix(
         (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cs))), shape=(n_rows, n_cols))
     return BalanceProblem(contacts, disks, nrm, mat, frictional, len(network.pairs))
@@ -244,22 +345,35 @@ class Certificate:
                 and self.min_fn >= -fn_tol and self.max_ratio <= mu)
 
 
+def tangential_magnitude(f_t: np.ndarray) -> np.ndarray:
+    """|f_t| per contact: the absolute value of a scalar (k,) tangential force
+    (2D), the Euclidean norm of a vector (k, c) one (3D: lab vectors, c = 3,
+    or basis components, c = 2)."""
+    ft = np.asarray(f_t, dtype=np.float64)
+    if ft.ndim == 1:
+        return np.abs(ft)
+    return np.sqrt(np.einsum("kc,kc->k", ft, ft))
+
+
 def unloaded_mask(f_n: np.ndarray, f_t: np.ndarray, zero_tol: float) -> np.ndarray:
     """Contacts whose |f_n| and |f_t| are both below ``zero_tol * max f_n``:
-    they carry no force and impose no friction requirement."""
-    fn, ft = np.asarray(f_n, dtype=np.float64), np.asarray(f_t, dtype=np.float64)
+    they carry no force and impose no friction requirement.  ``f_t`` is (k,)
+    or (k, c) (see :func:`tangential_magnitude`)."""
+    fn = np.asarray(f_n, dtype=np.float64)
     scale = max(float(np.max(fn, initial=0.0)), 0.0)
-    return (np.abs(fn) <= zero_tol * scale) & (np.abs(ft) <= zero_tol * scale)
+    return (np.abs(fn) <= zero_tol * scale) & (tangential_magnitude(f_t) <= zero_tol * scale)
 
 
 def friction_ratio(f_n: np.ndarray, f_t: np.ndarray, zero_tol: float = 0.0) -> float:
     """max |f_t| / f_n over loaded contacts (see :func:`unloaded_mask`);
-    ``inf`` if a loaded contact has f_n <= 0; 0 if no contact is loaded."""
-    fn, ft = np.asarray(f_n, dtype=np.float64), np.asarray(f_t, dtype=np.float64)
-    loaded = ~unloaded_mask(fn, ft, zero_tol)
+    ``inf`` if a loaded contact has f_n <= 0; 0 if no contact is loaded.
+    |f_t| is the Euclidean norm of a vector f_t (k, c): the Coulomb cone
+    |f_t| <= mu f_n of spheres is a second-order cone, not a box."""
+    fn = np.asarray(f_n, dtype=np.float64)
+    loaded = ~unloaded_mask(fn, f_t, zero_tol)
     if not loaded.any():
         return 0.0
-    fn, ft = fn[loaded], np.abs(ft[loaded])
+    fn, ft = fn[loaded], tangential_magnitude(f_t)[loaded]
     if np.any(fn <= 0.0):
         return float("inf")
     return float(np.max(ft / fn))
@@ -269,14 +383,20 @@ def check_certificate(network: ContactNetwork, f_n: np.ndarray, f_t: np.ndarray,
                       zero_tol: float = 0.0) -> Certificate:
     """Recompute, from the forces alone, what they prove (nothing is trusted).
 
-    ``f_n``/``f_t`` are full-length (ordered like ``network.pairs``).  The
-    balance matrix is rebuilt from the network's geometry.
+    ``f_n``/``f_t`` are full-length (ordered like ``network.pairs``): ``f_t``
+    (K,) along t in 2D, (K, 3) lab-frame vectors in 3D.  The balance matrix
+    is rebuilt from the network's geometry.  In 3D a part of ``f_t`` along
+    the contact normal is not a tangential force; its size counts toward the
+    residual (the matrix sees only the tangent-plane components).
     """
+    d = network.d
     fn = np.asarray(f_n, dtype=np.float64).reshape(-1)
-    ft = np.asarray(f_t, dtype=np.float64).reshape(-1)
-    if fn.shape != (len(network.pairs),) or ft.shape != fn.shape:
-        raise ValueError(f"forces must have one entry per contact ({len(network.pairs)}), "
-                         f"got f_n {fn.shape}, f_t {ft.shape}")
+    ft = np.asarray(f_t, dtype=np.float64)
+    ft = ft.reshape(-1) if d == 2 else ft
+    want = (len(network.pairs),) if d == 2 else (len(network.pairs), 3)
+    if fn.shape != (len(network.pairs),) or ft.shape != want:
+        raise ValueError(f"forces must have one entry per contact ({len(network.pairs)}): f_n (K,), "
+                         f"f_t {want} in {d}D; got f_n {fn.shape}, f_t {ft.shape}")
     prob = balance_problem(network, frictional=True, require_connected=False)
     fmax = float(np.max(fn[prob.contacts], initial=0.0))
     if not fmax > 0.0:
@@ -285,9 +405,11 @@ def check_certificate(network: ContactNetwork, f_n: np.ndarray, f_t: np.ndarray,
     off = np.ones(len(fn), dtype=bool)
     off[prob.contacts] = False
     off_force = max(float(np.max(np.abs(fn[off]), initial=0.0)), float(np.max(np.abs(ft[off]), initial=0.0)))
-    residual = max(float(np.max(np.abs(net), initial=0.0)), off_force) / fmax
+    worst = max(float(np.max(np.abs(net), initial=0.0)), off_force)
     bfn, bft = fn[prob.contacts], ft[prob.contacts]
-    return Certificate(residual=residual,
+    if d == 3:
+        worst = max(worst, float(np.max(np.abs(np.einsum("kc,kc->k", bft, prob.normals)), initial=0.0)))
+    return Certificate(residual=worst / fmax,
                        min_fn=float(np.min(bfn)) / fmax,
                        max_ratio=friction_ratio(bfn, bft, zero_tol),
                        max_fn=fmax,
@@ -297,46 +419,53 @@ def check_certificate(network: ContactNetwork, f_n: np.ndarray, f_t: np.ndarray,
 def repair_certificate(prob: BalanceProblem, f: np.ndarray, zero_force: float,
                        drop_negative_below: float = 1e-6, rounds: int = 4,
                        tangential: bool = True) -> np.ndarray:
-    """Exactly balancing forces near an approximate solution ``f = [f_n | f_t]``
-    (backbone order), for estimators whose forces carry solver or search noise.
+    """Exactly balancing forces near an approximate solution ``f = [f_n | f_t...]``
+    (backbone order, ``prob`` frictional), for estimators whose forces carry
+    solver or search noise.
 
     Contacts with ``|f_n| <= zero_force * max f_n`` and ``|f_t| <=
-    drop_negative_below * max f_n`` are unloaded (both components set to 0),
-    and the balance residual is removed by the least-norm correction over
-    the loaded contacts (sparse LSQR to machine precision; the correction is
-    of the order of the residual).  A contact the correction leaves with
-    ``f_n < 0`` and a force below ``drop_negative_below * max f_n`` is
-    unloaded too and the correction redone, at most ``rounds`` times.  Larger
-    negative normal forces are kept as they are, for :func:`check_certificate`
-    to report (the forces then prove nothing).  ``tangential=False``: f_t is
-    set to 0 and only the f_n columns are corrected (a frictionless
-    certificate).
+    drop_negative_below * max f_n`` are unloaded (all components set to 0;
+    |f_t| is the Euclidean norm of the d - 1 tangential components), and the
+    balance residual is removed by the least-norm correction over the loaded
+    contacts (sparse LSQR to machine precision; the correction is of the
+    order of the residual).  A contact the correction leaves with ``f_n < 0``
+    and a force below ``drop_negative_below * max f_n`` is unloaded too and
+    the correction redone, at most ``rounds`` times.  Larger negative normal
+    forces are kept as they are, for :func:`check_certificate` to report (the
+    forces then prove nothing).  ``tangential=False``: f_t is set to 0 and
+    only the f_n columns are corrected (a frictionless certificate).
     """
-    k = prob.k
-    fn, ft = f[:k].copy(), f[k:].copy()
+    k, n_t = prob.k, prob.d - 1
+    fn = f[:k].copy()
+    ft = f[k:].copy().reshape(n_t, k)      # one row per tangential component
     if not tangential:
         ft[:] = 0.0
     scale = float(np.max(fn, initial=0.0))
     if not scale > 0.0:
-        return np.concatenate([fn, ft])
-    off = (np.abs(fn) <= zero_force * scale) & (np.abs(ft) <= drop_negative_below * scale)
+        return np.concatenate([fn, ft.ravel()])
+
+    def magnitude(components):
+        return np.abs(components[0]) if n_t == 1 else np.hypot(components[0], components[1])
+
+    off = (np.abs(fn) <= zero_force * scale) & (magnitude(ft) <= drop_negative_below * scale)
     a = prob.matrix.tocsc()
     for _ in range(rounds):
         fn[off] = 0.0
-        ft[off] = 0.0
+        ft[:, off] = 0.0
         on = np.flatnonzero(~off)
-        cols = np.concatenate([on, k + on]) if tangential else on
+        cols = np.concatenate([on] + [(1 + c) * k + on for c in range(n_t)]) if tangential else on
         sub = a[:, cols]
-        x = np.concatenate([fn[on], ft[on]]) if tangential else fn[on]
+        x = np.concatenate([fn[on]] + [ft[c, on] for c in range(n_t)]) if tangential else fn[on]
         r = sub @ x
         if np.any(r != 0.0):
             x = x + scipy.sparse.linalg.lsqr(sub, -r, atol=1e-16, btol=1e-16, conlim=1e12,
                                              iter_lim=20 * sub.shape[1])[0]
         fn[on] = x[:on.size]
         if tangential:
-            ft[on] = x[on.size:]
-        drop = (fn < 0.0) & (np.maximum(-fn, np.abs(ft)) <= drop_negative_below * scale) & ~off
+            for c in range(n_t):
+                ft[c, on] = x[(1 + c) * on.size:(2 + c) * on.size]
+        drop = (fn < 0.0) & (np.maximum(-fn, magnitude(ft)) <= drop_negative_below * scale) & ~off
         if not drop.any():
             break
         off |= drop
-    return np.concatenate([fn, ft])
+    return np.concatenate([fn, ft.ravel()])
