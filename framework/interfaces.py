@@ -18,7 +18,7 @@ from typing import Any, ClassVar, Iterator, Mapping, Sequence
 import numpy as np
 from pydantic import BaseModel, ConfigDict
 
-from framework.physics.packing import ContactNetwork, Packing
+from framework.physics.packing import ContactNetwork, Packing, check_dimension, rattler_threshold
 
 KINDS = ("contact_law", "minimizer", "enumerator", "stability", "probability")
 
@@ -63,8 +63,13 @@ class ContactLaw(Plugin):
       conservative and its :meth:`force_kernel` computes forces as minus the
       gradient of :meth:`energy`.
     * ``min_contacts`` is the number of contacts a disk needs to be part of the
-      force-bearing backbone (3 frictionless, 2 frictional, in 2D); rattlers
-      are removed iteratively with this threshold.
+      force-bearing backbone in 2D (3 frictionless, 2 frictional); rattlers
+      are removed iteratively with this threshold.  :meth:`min_contacts_in`
+      gives it in dimension d (``min_contacts_in(2) == min_contacts``; in 3D
+      by default 4 for a law without rotations, 2 for one with them, the
+      thresholds of :func:`framework.physics.packing.rattler_threshold`):
+      callers that know the scene's d ask the method, 2D callers may keep
+      reading the attribute.
     * :meth:`force_kernel` returns ``(kernel, law_params)``: a numba function
       ``kernel(pos, diam, box, law_params, forces_out) -> energy`` for
       conservative laws (all pairs or cell lists, chosen by the law from N and
@@ -91,6 +96,19 @@ class ContactLaw(Plugin):
     has_history: ClassVar[bool] = False
     min_contacts: ClassVar[int] = 3
 
+    @classmethod
+    def min_contacts_in(cls, d: int = 2) -> int:
+        """The rattler threshold of this law in dimension ``d`` (2 or 3).
+
+        2D: the law's ``min_contacts``.  Otherwise the threshold of
+        :func:`framework.physics.packing.rattler_threshold` for a frictional
+        law (one with ``needs_rotation``: tangential forces, so two contacts
+        can balance a particle) or a frictionless one (d + 1).  A law whose
+        threshold differs overrides this method."""
+        if check_dimension(d) == 2:
+            return cls.min_contacts
+        return rattler_threshold(d, frictional=cls.needs_rotation)
+
     @abstractmethod
     def force_kernel(self, n: int, box: np.ndarray, diameters: np.ndarray):
         """Return ``(numba_kernel, law_params)`` suited to this scene."""
@@ -101,15 +119,17 @@ class ContactLaw(Plugin):
 
     @abstractmethod
     def contact_forces(self, packing: Packing) -> dict:
-        """Per-contact forces of a stored packing: ``pairs``, ``shifts``,
-        ``distances``, ``f_n`` (>= 0, repulsive), ``f_t`` (along t = (-n_y, n_x),
-        force on j) and ``sliding`` (bool)."""
+        """Per-contact forces of a stored packing: ``pairs`` (k, 2), ``shifts``
+        (k, d), ``distances`` (k,), ``f_n`` (k,) (>= 0, repulsive), ``f_t``
+        (force on j: in 2D (k,) along t = (-n_y, n_x), in 3D (k, 3) lab-frame
+        vectors in the tangent plane) and ``sliding`` (k,) bool."""
 
     def pressure(self, packing: Packing) -> float:
-        """Virial pressure P = (1 / 2A) sum_c f_n,c r_c in 2D (the tangential
-        part of each contact force is normal to r and does not contribute)."""
+        """Virial pressure P = (1 / (d V)) sum_c f_n,c r_c, V the cell's area
+        (2D) or volume (3D) (the tangential part of each contact force is
+        normal to r and does not contribute)."""
         cf = self.contact_forces(packing)
-        return float(np.sum(cf["f_n"] * cf["distances"]) / (2.0 * np.prod(packing.box)))
+        return float(np.sum(cf["f_n"] * cf["distances"]) / (float(packing.d) * np.prod(packing.box)))
 
     def new_state(self, n: int, history: dict | None = None, positions=None, box=None) -> tuple:
         """Kernel state of a law with history, optionally filled from a stored

@@ -15,6 +15,13 @@ Tables (documented in docs/database.md, stable for SQL and pandas users):
 * ``volumes``      V_m(mu) per experiment, m, mu and measure;
 * ``benchmarks``   speed/accuracy trade-off points.
 
+Packings of either dimension share the ``packings`` table: d is not stored
+as a column but read from the width of the stored positions (N, d), which
+every other array follows (``box`` (d,), contact shifts (k, d), history
+``u_t`` (k,) in 2D and (k, 3) in 3D).  The arrays carry their own shapes, so
+a d column could only disagree with them, and databases written before 3D
+(all 2D) read on unchanged.
+
 A work unit commits in one transaction with all its rows.  The default is
 an SQLite file; any SQLAlchemy URL (``--db`` or ``FAMILIES_DB``) works.
 """
@@ -164,7 +171,7 @@ class PackingRow(Base):
     positions: Mapped[bytes] = mapped_column(LargeBinary)
     diameters: Mapped[bytes] = mapped_column(LargeBinary)
     box: Mapped[bytes] = mapped_column(LargeBinary)
-    contacts: Mapped[bytes] = mapped_column(LargeBinary)       # (k, 4) int: i, j, shift_x, shift_y
+    contacts: Mapped[bytes] = mapped_column(LargeBinary)       # (k, 2 + d) int: i, j, shift_x, shift_y[, shift_z]
     spectrum: Mapped[bytes] = mapped_column(LargeBinary)
     angles: Mapped[bytes | None] = mapped_column(LargeBinary, nullable=True)
     history: Mapped[bytes | None] = mapped_column(LargeBinary, nullable=True)

@@ -185,7 +185,7 @@ class JammingEnsemble(ExperimentKind):
                 # per-contact forces are stored only when asked for; keep the summary
                 packing.meta["sliding_fraction"] = float(np.mean(cf["sliding"])) if len(cf["sliding"]) else 0.0
                 packing = packing.with_(contact_forces=None)
-            net, obs = observe(packing, served.min_contacts)
+            net, obs = observe(packing, served.min_contacts_in(packing.d))
             results.append((packing, net, obs))
         return results
 

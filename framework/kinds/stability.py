@@ -63,8 +63,9 @@ class StabilityConfig(ExperimentConfig):
     estimators: list[PluginRef] = Field(min_length=1, max_length=LIST_MAX,
                                         description="stability plugins to run on every packing")
     reference: int = Field(0, ge=0, lt=LIST_MAX, description="index in `estimators` of the most accurate one")
-    min_contacts: Literal["auto", 2, 3] = Field(
-        "auto", description="rattler threshold: auto takes the source experiment's contact law")
+    min_contacts: Literal["auto", 2, 3, 4] = Field(
+        "auto", description="rattler threshold: auto takes the source experiment's contact law, "
+                            "in the packings' dimension (ContactLaw.min_contacts_in)")
     packings_per_unit: int = Field(20, ge=1, le=10_000)
     store_forces: bool = Field(True, description="store the certificate forces of every result")
 
@@ -99,7 +100,8 @@ def _select(store, q: PackingQuery) -> list[int]:
     return kept
 
 
-def _min_contacts(cfg: StabilityConfig, store, registry) -> int:
+def _min_contacts(cfg: StabilityConfig, store, registry, d: int = 2) -> int:
+    """The rattler threshold for packings of dimension ``d``."""
     if cfg.min_contacts != "auto":
         return int(cfg.min_contacts)
     src = store.find_experiment(cfg.packings.experiment)
@@ -107,8 +109,14 @@ def _min_contacts(cfg: StabilityConfig, store, registry) -> int:
     name = law.get("name") if isinstance(law, dict) else law
     if not name:
         raise ConfigError("<config>", [f"min_contacts: experiment {src.name!r} names no contact law; "
-                                       "set min_contacts: 2 or 3 (got 'auto')"], cfg.name)
-    return registry.get("contact_law", name).min_contacts
+                                       "set min_contacts: 2, 3 or 4 (got 'auto')"], cfg.name)
+    return registry.get("contact_law", name).min_contacts_in(d)
+
+
+def certificate_forces(res) -> np.ndarray:
+    """The stored ``forces`` of a mu_min result, one column per contact:
+    rows f_n, f_t (2, K) in 2D; f_n, f_t,x, f_t,y, f_t,z (4, K) in 3D."""
+    return np.vstack([res.f_n, np.asarray(res.f_t).T])
 
 
 def db_float(x) -> float | None:
@@ -159,17 +167,17 @@ class Stability(ExperimentKind):
         from framework.plugins import default_registry
 
         ids = _select(store, cfg.packings)
-        min_contacts = _min_contacts(cfg, store, default_registry())
+        thresholds = {d: _min_contacts(cfg, store, default_registry(), d) for d in (2, 3)}
         rows = {r.id: r for r in store.packings(store.find_experiment(cfg.packings.experiment).id, ids=ids)}
         per = cfg.packings_per_unit
         out = []
         for u in range(math.ceil(len(ids) / per)):
             chunk = ids[u * per:(u + 1) * per]
-            payload = {"min_contacts": min_contacts, "packings": []}
+            payload = {"packings": []}
             for pid in chunk:
                 p = row_packing(rows[pid])
                 payload["packings"].append({"id": pid, "positions": p.positions, "diameters": p.diameters,
-                                            "box": p.box})
+                                            "box": p.box, "min_contacts": thresholds[p.d]})
             out.append(Unit(f"packings={chunk[0]}..{chunk[-1]}", cfg.seed + u, payload))
         return out
 
@@ -181,13 +189,13 @@ class Stability(ExperimentKind):
         for item in unit.payload["packings"]:
             packing = Packing(item["positions"], item["diameters"], item["box"])
             # one network per packing, shared by every estimator
-            net = ContactNetwork.from_packing(packing, unit.payload["min_contacts"])
+            net = ContactNetwork.from_packing(packing, item["min_contacts"])
             for ref, est in zip(cfg.estimators, estimators):
                 t0 = time.perf_counter()
                 try:
                     res = est.mu_min(net)
                     results.append((item["id"], ref, res.mu_min, res.status, res.residual, res.seconds,
-                                    np.stack([res.f_n, res.f_t]) if cfg.store_forces else None))
+                                    certificate_forces(res) if cfg.store_forces else None))
                 except ValueError as exc:  # invalid network: a clear status, not a number
                     results.append((item["id"], ref, math.nan, f"invalid: {exc}", math.nan,
                                     time.perf_counter() - t0, None))

@@ -2,7 +2,9 @@
 
 Counting in 2D (periodic cell): a saddle order counted on s disks has
 N_c^0 = 2s - 1 and runs over m = 0..m_max(s) = floor((s - 1)/2) (for even
-s this is s/2 - 1, the paper's N/2 - 1).  A model counts either on all N
+s this is s/2 - 1, the paper's N/2 - 1); in 3D :func:`counted_range` gives
+N_c^0 = 3s - 2 and m_max = s - 2 (the histograms below are still the 2D
+ones, N/2 columns).  A model counts either on all N
 disks (s = N, the paper as written) or on the N' non-rattlers of each
 packing (s = N'), which is where the measured m = 2N' - 1 - N_c lives.
 
@@ -18,6 +20,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.stats import binom
 
+from framework.physics.packing import isostatic_contacts, max_saddle_order
+
 
 def _as_int(value, what: str) -> int:
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
@@ -27,12 +31,16 @@ def _as_int(value, what: str) -> int:
     return int(value)
 
 
-def counted_range(size) -> tuple[int, int]:
-    """``(N_c^0, m_max) = (2s - 1, floor((s - 1)/2))`` for a count on ``size`` = s >= 2 disks."""
+def counted_range(size, d: int = 2) -> tuple[int, int]:
+    """``(N_c^0, m_max)`` for a count on ``size`` = s >= 2 particles in dimension
+    ``d``: ``(2s - 1, floor((s - 1)/2))`` in 2D, ``(3s - 2, s - 2)`` in 3D
+    (:func:`framework.physics.packing.isostatic_contacts` and
+    :func:`~framework.physics.packing.max_saddle_order`; derived in
+    docs/dimension.md)."""
     s = _as_int(size, "the number of disks counted")
     if s < 2:
         raise ValueError(f"a saddle order needs at least 2 disks counted, got {s}")
-    return 2 * s - 1, (s - 1) // 2
+    return isostatic_contacts(s, d), max_saddle_order(s, d)
 
 
 def saddle_range(n) -> tuple[int, int]:
