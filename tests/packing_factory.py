@@ -4,7 +4,8 @@ Independent of the project's jamming enumerator on purpose: the harmonic
 energy ``V = sum (1/2)(1 - r/s)^2`` is minimised with scipy's L-BFGS over a
 periodic neighbour list, and jamming onset is reached by bisection in the
 packing fraction (affine rescaling of the last jammed state), which gives
-isostatic (m = 0) packings.  Nothing is saved to disk.
+isostatic (m = 0) packings.  For spheres: an FCC crystal and harmonic
+contact forces in the stored form.  Nothing is saved to disk.
 """
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ import scipy.optimize
 import scipy.spatial
 
 from framework.physics.packing import (ContactNetwork, Packing, backbone_mask, bidisperse_diameters,
-                               box_for_fraction, minimum_image)
+                               box_for_fraction, find_contacts, minimum_image)
 
 
 # --------------------------------------------------------------------------
@@ -129,6 +130,37 @@ def jammed_onset_packing(n, seed, phi_start=0.86, v_window=(1e-13, 4e-13), max_s
         else:
             phi_lo = phi
     raise RuntimeError(f"jamming onset not reached for N={n}, seed={seed}")
+
+
+def fcc_packing(cells: int, squeeze: float = 1e-3, sigma: float = 1.0) -> Packing:
+    """FCC crystal of equal spheres (3D), ``cells`` conventional cells per
+    side, nearest neighbours at sigma (1 - squeeze): every sphere overlaps
+    its 12 neighbours (second neighbours at sqrt(2) sigma do not touch)."""
+    a = np.sqrt(2.0) * sigma * (1.0 - squeeze)
+    basis = np.array([[0, 0, 0], [0, .5, .5], [.5, 0, .5], [.5, .5, 0]])
+    cs = np.array([(i, j, k) for i in range(cells) for j in range(cells) for k in range(cells)])
+    pos = ((cs[:, None, :] + basis[None]) * a).reshape(-1, 3)
+    return Packing(pos, np.full(len(pos), sigma), np.full(3, cells * a))
+
+
+def harmonic_contact_forces(packing: Packing, seed: int | None = None) -> dict:
+    """Per-contact forces in the stored form: f_n of the harmonic law
+    (1 - r/s)/s, and (``seed`` given) random tangential forces of size up to
+    f_n / 2 in each contact's tangent plane ((k,) in 2D, (k, 3) in 3D)."""
+    pairs, shifts, branch, dist = find_contacts(packing.positions, packing.diameters, packing.box)
+    s = 0.5 * (packing.diameters[pairs[:, 0]] + packing.diameters[pairs[:, 1]])
+    f_n = (1.0 - dist / s) / s
+    k, d = len(pairs), packing.d
+    rng = np.random.default_rng(seed)
+    if d == 2:
+        f_t = np.zeros(k) if seed is None else rng.uniform(-0.5, 0.5, k) * f_n
+    else:
+        n = branch / dist[:, None]
+        v = rng.normal(size=(k, 3)) if seed is not None else np.zeros((k, 3))
+        v -= np.einsum("kc,kc->k", v, n)[:, None] * n
+        f_t = 0.5 * f_n[:, None] * v / np.maximum(np.linalg.norm(v, axis=1), 1.0)[:, None]
+    return {"pairs": pairs, "shifts": shifts, "distances": dist, "f_n": f_n, "f_t": f_t,
+            "sliding": np.zeros(k, dtype=bool)}
 
 
 # --------------------------------------------------------------------------

@@ -240,6 +240,112 @@ def test_ovito_reads_the_xyz_and_gsd_files(db):
         np.testing.assert_allclose(2 * data.particles["Radius"][...], decode_array(row.diameters))
 
 
+# -- spheres (3D) -------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def spheres(tmp_path_factory):
+    """Two stored 3D packings (FCC crystals, 4 and 32 spheres) with rotation
+    vectors and vector contact forces, in an experiment that names no law
+    (rattlers: the frictionless d + 1 = 4; forces: the stored ones)."""
+    from packing_factory import fcc_packing, harmonic_contact_forces
+    from test_store import add_packings
+
+    root = tmp_path_factory.mktemp("spheres")
+    url = f"sqlite:///{root / 's.db'}"
+    store = Store(url)
+    rng = np.random.default_rng(11)
+    packings = []
+    for cells in (1, 2):
+        p = fcc_packing(cells)
+        p = p.with_(positions=np.mod(p.positions + 1e-3 * rng.normal(size=p.positions.shape), p.box),
+                    diameters=np.where(np.arange(p.n) % 2, 1.0, 1.02), angles=rng.normal(size=(p.n, 3)),
+                    meta={"status": "jammed"})   # ASE (3.30) misreads an empty status="" header value
+        packings.append(p.with_(contact_forces=harmonic_contact_forces(p, seed=cells)))
+    add_packings(store, packings, name="spheres", min_contacts=4)
+    return url, store, root, packings
+
+
+def test_3d_xyz_round_trips_through_ase(spheres):
+    url, store, root, packings = spheres
+    path = root / "s.xyz"
+    assert export(url, "spheres", "--all", "--format", "xyz", "-o", str(path)) == 0
+    frames = ase_io.read(path, index=":", format="extxyz")
+    assert len(frames) == 2
+    for atoms, p in zip(frames, packings):
+        np.testing.assert_array_equal(atoms.positions, p.positions)            # 17 digits: bit for bit
+        np.testing.assert_array_equal(atoms.cell.lengths(), p.box)
+        assert list(atoms.pbc) == [True, True, True] and atoms.info["d"] == 3
+        np.testing.assert_array_equal(2 * atoms.arrays["radius"], p.diameters)
+        np.testing.assert_array_equal(atoms.arrays["rotvec"], p.angles)
+        np.testing.assert_array_equal(atoms.arrays["rattler"], ~backbone_mask(p.n, find_contacts(
+            p.positions, p.diameters, p.box)[0], 4))
+        # net force from the stored vector forces: f_n n + f_t on j, minus on i
+        cf = p.contact_forces
+        n = find_contacts(p.positions, p.diameters, p.box)[2]
+        n = n / np.linalg.norm(n, axis=1)[:, None]
+        on_j = cf["f_n"][:, None] * n + cf["f_t"]
+        want = np.zeros((p.n, 3))
+        np.add.at(want, cf["pairs"][:, 1], on_j)
+        np.add.at(want, cf["pairs"][:, 0], -on_j)
+        np.testing.assert_allclose(atoms.get_forces(), want, rtol=0, atol=1e-15)   # same sums, other order
+
+
+def test_3d_gsd_round_trips_through_gsd_hoomd(spheres):
+    from scipy.spatial.transform import Rotation
+
+    url, store, root, packings = spheres
+    path = root / "s.gsd"
+    assert export(url, "spheres", "--all", "--format", "gsd", "-o", str(path)) == 0
+    with gsd_hoomd.open(str(path)) as traj:
+        assert len(traj) == 2
+        for frame, p in zip(traj, packings):
+            box = p.box
+            assert frame.configuration.dimensions == 3
+            np.testing.assert_array_equal(frame.configuration.box, np.float32([*box, 0, 0, 0]))
+            x = frame.particles.position
+            half = np.float32(box) / 2
+            assert x.shape == (p.n, 3) and ((x >= -half) & (x < half)).all()
+            # single precision, centred: within one float32 step of L of the stored position
+            shift = x.astype(float) + box / 2 - p.positions
+            shift -= box * np.round(shift / box)
+            assert np.abs(shift).max() <= 2.0 ** -23 * box.max()
+            np.testing.assert_array_equal(frame.log["particles/families/position"], p.positions)
+            np.testing.assert_array_equal(frame.log["families/box"], box)
+            np.testing.assert_array_equal(frame.particles.diameter, p.diameters.astype(np.float32))
+            np.testing.assert_array_equal(frame.log["particles/families/rotation_vector"], p.angles)
+            pairs, shifts, _, _ = find_contacts(p.positions, p.diameters, p.box)
+            np.testing.assert_array_equal(frame.bonds.group, pairs)
+            np.testing.assert_array_equal(frame.log["bonds/families/shift"], shifts)
+            np.testing.assert_array_equal(frame.log["bonds/families/f_t"], p.contact_forces["f_t"])
+            # the quaternion is the rotation vector's rotation (float32: 1e-6)
+            q = frame.particles.orientation.astype(float)
+            got = Rotation.from_quat(q[:, [1, 2, 3, 0]]).as_matrix()
+            np.testing.assert_allclose(got, Rotation.from_rotvec(p.angles).as_matrix(), atol=1e-6)
+            assert frame.log["families/d"][0] == 3
+
+
+def test_3d_json_carries_d_vector_shifts_and_forces(spheres, capsys):
+    url, store, _, packings = spheres
+    assert export(url, "spheres", "--all") == 0
+    docs = json.loads(capsys.readouterr().out)
+    for doc, p in zip(docs, packings):
+        assert doc["d"] == 3 and doc["min_contacts"] == 4
+        np.testing.assert_array_equal(np.array(doc["positions"]), p.positions)
+        np.testing.assert_array_equal(np.array(doc["angles"]), p.angles)
+        assert all(len(c["shift"]) == 3 for c in doc["contacts"])
+        np.testing.assert_array_equal(np.array([c["f_t"] for c in doc["contacts"]]), p.contact_forces["f_t"])
+        assert "tangential force on j" in doc["contact_convention"]
+
+
+def test_one_gsd_file_refuses_packings_of_two_dimensions(spheres, db, tmp_path):
+    from framework.export import records, write_gsd
+
+    _, s3, _, _ = spheres
+    _, s2, _ = db
+    mixed = list(records(rows_of(s2, "fl")[:1])) + list(records(rows_of(s3, "spheres")[:1]))
+    with pytest.raises(ValueError, match="one dimension"):
+        write_gsd(mixed, tmp_path / "mixed.gsd")
+
+
 # -- the command line's refusals ---------------------------------------------------------------
 def test_export_refusals_exit_2_and_create_nothing(db, tmp_path, capsys):
     url, _, _ = db

@@ -23,23 +23,14 @@ from framework.physics.packing import (ContactNetwork, Packing, backbone_mask, b
 from plugins.contact_laws.cundall_strack import CundallStrack
 from plugins.contact_laws.frictionless import Frictionless
 
+from packing_factory import fcc_packing as fcc
+
 EPS = np.finfo(np.float64).eps
 
 
 # --------------------------------------------------------------------------
 # configurations with known answers
 # --------------------------------------------------------------------------
-def fcc(cells: int, squeeze: float = 1e-3, sigma: float = 1.0) -> Packing:
-    """FCC crystal of equal spheres, ``cells`` conventional cells per side,
-    nearest neighbours at sigma (1 - squeeze): every sphere overlaps its 12
-    neighbours (second neighbours at sqrt(2) sigma do not touch)."""
-    a = np.sqrt(2.0) * sigma * (1.0 - squeeze)
-    basis = np.array([[0, 0, 0], [0, .5, .5], [.5, 0, .5], [.5, .5, 0]])
-    cs = np.array([(i, j, k) for i in range(cells) for j in range(cells) for k in range(cells)])
-    pos = ((cs[:, None, :] + basis[None]) * a).reshape(-1, 3)
-    return Packing(pos, np.full(len(pos), sigma), np.full(3, cells * a))
-
-
 def zigzag(n: int = 6, theta: float = 0.3, r: float = 0.999) -> Packing:
     """A closed zigzag chain of n unit spheres along x, alternately at y = +-h,
     neighbours at distance r < 1 whose normals make angle theta with x; it

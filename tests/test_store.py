@@ -13,6 +13,21 @@ from framework.store import Experiment, Store, WorkUnit, decode_array, encode_ar
 from conftest import SMALL
 
 
+def add_packings(store, packings, name="x", min_contacts=3):
+    """An experiment row, a unit and one packings row per Packing; returns the experiment."""
+    with store.transaction() as s:
+        e = Experiment(name=name, kind="k", config={}, config_hash="h", code_version="0")
+        s.add(e)
+        s.flush()
+        u = WorkUnit(experiment_id=e.id, key="u", seed=1, status="done", seconds=0.0, host="h")
+        s.add(u)
+        s.flush()
+        for trial, pk in enumerate(packings):
+            net, obs = observe(pk, min_contacts)
+            s.add(packing_row(pk, net, obs, experiment_id=e.id, unit_id=u.id, trial=trial))
+    return e
+
+
 def test_arrays_round_trip_bit_for_bit(rng):
     for a in (rng.random((7, 2)), np.array([np.nan, -0.0, np.inf, 5e-324]), np.arange(12, dtype=np.int64).reshape(3, 4),
               np.zeros((0, 2)), rng.random(3).astype(np.float32)):
@@ -26,16 +41,7 @@ def test_packing_round_trip_through_database(db_url, rng):
     hist = {"pairs": np.array([[0, 1]]), "shifts": np.zeros((1, 2), np.int64), "u_t": np.array([1e-9 / 3])}
     pk = Packing(pos, np.ones(6), np.array([3.0, 3.0]), energy=1e-16 / 3, angles=rng.random(6), history=hist,
                  meta={"status": "jammed"})
-    net, obs = observe(pk, 3)
-    from framework.store import Experiment
-    with store.transaction() as s:
-        e = Experiment(name="x", kind="k", config={}, config_hash="h", code_version="0")
-        s.add(e)
-        s.flush()
-        u = WorkUnit(experiment_id=e.id, key="u", seed=1, status="done", seconds=0.0, host="h")
-        s.add(u)
-        s.flush()
-        s.add(packing_row(pk, net, obs, experiment_id=e.id, unit_id=u.id, trial=0))
+    e = add_packings(store, [pk])
     row = store.packings(e.id)[0]
     back = row_packing(row)
     for name in ("positions", "diameters", "box", "angles"):
@@ -43,6 +49,38 @@ def test_packing_round_trip_through_database(db_url, rng):
     assert back.energy == pk.energy
     for k in hist:
         assert back.history[k].tobytes() == hist[k].tobytes()
+
+
+def test_3d_packing_round_trips_bit_for_bit_and_takes_d_from_its_positions(db_url, rng):
+    """A sphere packing with rotation vectors, a vector history u_t (k, 3) and
+    vector contact forces: every array comes back with its dtype, shape and
+    bits; d is the positions' width (no column), and 2D rows beside it read
+    as 2D."""
+    from packing_factory import fcc_packing, harmonic_contact_forces
+
+    store = Store(db_url)
+    base = fcc_packing(1)
+    cf = harmonic_contact_forces(base, seed=2)
+    hist = {"pairs": cf["pairs"], "shifts": cf["shifts"], "u_t": rng.normal(size=(len(cf["pairs"]), 3)) / 3}
+    pk = base.with_(angles=rng.normal(size=(4, 3)), history=hist, contact_forces=cf, energy=1e-16 / 3, mu=0.5)
+    flat = Packing(rng.random((6, 2)) * 3, np.ones(6), np.array([3.0, 3.0]))
+    e = add_packings(store, [pk, flat], min_contacts=2)
+    rows = sorted(store.packings(e.id), key=lambda r: r.trial)
+    back, back2 = row_packing(rows[0]), row_packing(rows[1])
+    assert (back.d, back2.d) == (3, 2)
+    for name in ("positions", "diameters", "box", "angles"):
+        a, b = getattr(back, name), getattr(pk, name)
+        assert a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes(), name
+    for stored, orig in ((back.history, hist), (back.contact_forces, cf)):
+        assert set(stored) == set(orig)
+        for k in orig:
+            assert stored[k].dtype == np.asarray(orig[k]).dtype and stored[k].shape == np.shape(orig[k])
+            assert stored[k].tobytes() == np.asarray(orig[k]).tobytes(), k
+    assert back.history["u_t"].shape == (24, 3) and back.contact_forces["f_t"].shape == (24, 3)
+    assert decode_array(rows[0].contacts).shape == (24, 5)          # i, j and three shift components
+    assert decode_array(rows[1].contacts).shape[1:] == (4,)
+    assert (rows[0].n_prime, rows[0].n_contacts, rows[0].saddle_order) == (4, 24, 3 * 4 - 2 - 24)
+    assert back.phi == pk.phi == rows[0].phi
 
 
 def test_resume_skips_stored_units_and_a_failed_unit_leaves_no_rows(write_yaml, db_url, monkeypatch):
