@@ -9,6 +9,9 @@ accumulate (a sum x + (-x), a permutation of the same numbers).
 """
 from __future__ import annotations
 
+import re
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -425,3 +428,11 @@ def test_split_and_gather_round_trip_in_3d_and_repair_removes_noise():
 def test_an_empty_3d_backbone_is_a_clear_error():
     with pytest.raises(BalanceError, match="empty backbone"):
         balance_problem(ContactNetwork.from_packing(zigzag(6), 4))
+
+
+def test_the_example_of_docs_dimension_runs():
+    doc = Path(__file__).resolve().parents[1] / "docs" / "dimension.md"
+    blocks = re.findall(r"```python\n(.*?)```", doc.read_text(), flags=re.S)
+    assert blocks, "docs/dimension.md has no python example"
+    for code in blocks:
+        exec(compile(code, str(doc), "exec"), {})
