@@ -1,8 +1,10 @@
 """Shared fixtures: temporary databases and small experiment files."""
 from __future__ import annotations
 
+import re
 import textwrap
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -10,6 +12,15 @@ import pytest
 # entry points of plugins being developed elsewhere may be missing in a
 # checkout; the registry reports them, the tests need not see the warning
 warnings.filterwarnings("ignore", message="families plugin entry point", category=RuntimeWarning)
+
+
+def run_doc_examples(page: str) -> None:
+    """Run every python block of ``docs/<page>`` in order, each in a fresh namespace."""
+    doc = Path(__file__).resolve().parents[1] / "docs" / page
+    blocks = re.findall(r"```python\n(.*?)```", doc.read_text(), flags=re.S)
+    assert blocks, f"docs/{page} has no python example"
+    for code in blocks:
+        exec(compile(code, str(doc), "exec"), {})
 
 
 @pytest.fixture

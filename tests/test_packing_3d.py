@@ -9,9 +9,6 @@ accumulate (a sum x + (-x), a permutation of the same numbers).
 """
 from __future__ import annotations
 
-import re
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -26,6 +23,7 @@ from framework.physics.packing import (ContactNetwork, Packing, backbone_mask, b
 from plugins.contact_laws.cundall_strack import CundallStrack
 from plugins.contact_laws.frictionless import Frictionless
 
+from conftest import run_doc_examples
 from packing_factory import fcc_packing as fcc
 
 EPS = np.finfo(np.float64).eps
@@ -431,8 +429,4 @@ def test_an_empty_3d_backbone_is_a_clear_error():
 
 
 def test_the_example_of_docs_dimension_runs():
-    doc = Path(__file__).resolve().parents[1] / "docs" / "dimension.md"
-    blocks = re.findall(r"```python\n(.*?)```", doc.read_text(), flags=re.S)
-    assert blocks, "docs/dimension.md has no python example"
-    for code in blocks:
-        exec(compile(code, str(doc), "exec"), {})
+    run_doc_examples("dimension.md")

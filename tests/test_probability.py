@@ -6,13 +6,12 @@ seconds (the pull study is 30 fits of 12 x 15 histograms, ~ms each).
 from __future__ import annotations
 
 import math
-import re
-from pathlib import Path
 
 import numpy as np
 import pytest
 from pydantic import ValidationError
 
+from conftest import run_doc_examples
 from framework.plugins import Registry
 from plugins.probability import power_series
 from framework.physics.histograms import saddle_order_histograms
@@ -338,8 +337,4 @@ def test_histograms_feed_the_fit():
 # documentation
 # --------------------------------------------------------------------------
 def test_docs_example_runs():
-    doc = Path(__file__).resolve().parents[1] / "docs" / "probability.md"
-    blocks = re.findall(r"```python\n(.*?)```", doc.read_text(), flags=re.S)
-    assert blocks, "docs/probability.md has no python example"
-    for code in blocks:
-        exec(compile(code, str(doc), "exec"), {})
+    run_doc_examples("probability.md")
