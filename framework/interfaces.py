@@ -284,9 +284,23 @@ class MuMinResult:
 class StabilityEstimator(Plugin):
     """Minimum friction coefficient at which some non-zero set of contact
     forces with f_n >= 0 balances every force and torque of a network.
-    A network that no forces balance at any mu has ``mu_min = inf``."""
+    A network that no forces balance at any mu has ``mu_min = inf``.
+
+    Contract: ``dimensions`` lists the d the estimator solves (default 2D
+    only: a 3D network has two tangential unknowns per contact and a
+    second-order cone); :meth:`mu_min` of a network of another d raises the
+    ``ValueError`` of :meth:`require_dimension` (call it first), which the
+    ``stability`` kind records as an invalid result.
+    """
 
     kind = "stability"
+    dimensions: ClassVar[tuple[int, ...]] = (2,)
+
+    def require_dimension(self, network: ContactNetwork) -> None:
+        """Raise ``ValueError`` unless ``network.d`` is one of ``dimensions``."""
+        if network.d not in self.dimensions:
+            raise ValueError(f"stability estimator {self.name!r} solves d in {self.dimensions}, "
+                             f"not a {network.d}D network")
 
     def result(self, mu_min: float, f_n: np.ndarray, f_t: np.ndarray, status: str, seconds: float,
                residual: float, info: dict) -> MuMinResult:

@@ -430,3 +430,13 @@ def test_an_empty_3d_backbone_is_a_clear_error():
 
 def test_the_example_of_docs_dimension_runs():
     run_doc_examples("dimension.md")
+
+
+@pytest.mark.parametrize("name", ["lp", "socp", "monte_carlo"])
+def test_a_2d_stability_estimator_refuses_a_3d_network_by_name(name):
+    from framework.plugins import default_registry
+
+    est = default_registry().get("stability", name)()
+    assert est.dimensions == (2,)
+    with pytest.raises(ValueError, match=f"{name!r} solves d in \\(2,\\), not a 3D network"):
+        est.mu_min(ContactNetwork.from_packing(zigzag(6), 2))

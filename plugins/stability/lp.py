@@ -126,6 +126,7 @@ class LPEstimator(StabilityEstimator):
         max_lp_solves: int = Field(200, ge=2, le=10000, description="limit on LP solves per network")
 
     def mu_min(self, network: ContactNetwork) -> MuMinResult:
+        self.require_dimension(network)
         t0 = time.perf_counter()
         prob = balance_problem(network, frictional=True)
         backend = self.params.backend

@@ -663,6 +663,7 @@ class MonteCarloEstimator(StabilityEstimator):
     LP_TOLERANCE = 1e-10
 
     def mu_min(self, network: ContactNetwork) -> MuMinResult:
+        self.require_dimension(network)
         t0 = time.perf_counter()
         p = self.params
         prob = balance_problem(network, frictional=True)

@@ -111,6 +111,7 @@ class SOCPEstimator(StabilityEstimator):
                                               "are unloaded")
 
     def mu_min(self, network: ContactNetwork) -> MuMinResult:
+        self.require_dimension(network)
         cp = _import_cvxpy()
         t0 = time.perf_counter()
         p = self.params
