@@ -36,8 +36,9 @@ Conventions (see docs/architecture.md):
 * Rattlers are removed iteratively: a particle with fewer than
   ``min_contacts`` contacts among the remaining ones is removed, until none
   is left.  The thresholds (:func:`rattler_threshold`): d + 1 frictionless
-  (normal forces through the centre balance only if the normals positively
-  span R^d, which takes d + 1 of them), 2 frictional in both dimensions (one
+  (normal forces pass through the centre, and hold a particle in every
+  direction only if its normals positively span R^d, which takes d + 1 of
+  them), 2 frictional in both dimensions (one
   contact force cannot vanish inside its cone unless it is zero; two
   opposite forces along the chord of the two contact points balance force
   and torque, and lie inside both cones once mu exceeds the chord's angle to
@@ -116,7 +117,8 @@ def box_for_fraction(diameters: np.ndarray, phi: float, d: int = 2) -> np.ndarra
 def rattler_threshold(d: int, frictional: bool) -> int:
     """Contacts a particle needs to bear force: d + 1 frictionless, 2 frictional
     (the reasons are in the module docstring and docs/dimension.md)."""
-    return 2 if frictional else check_dimension(d) + 1
+    d = check_dimension(d)
+    return 2 if frictional else d + 1
 
 
 def isostatic_contacts(n_prime: int, d: int = 2) -> int:
