@@ -154,6 +154,27 @@ def test_mu_huge_is_mu_inf(mu_extremes):
             assert np.max(np.abs(cf["f_t"]) / cf["f_n"]) < 1e3
 
 
+def test_mu_inf_packings_sit_at_the_frictional_isostatic_count(mu_extremes):
+    """The large-mu limit of the counting (docs/dimension.md): with friction a
+    self-stress needs 2 N_c > rank, and the rank of the 2D frictional
+    balance matrix of a periodic cell is 3N' - 2 (the two translations), so
+    a stable packing has N_c >= N_c^f = ceil((3N' - 1)/2), i.e. m <= m_max =
+    floor((N' - 1)/2).  Jamming onset at mu = inf stops at the first stable
+    state: measured N_c = N_c^f on all four packings (N' = 9, 11, 11, 12;
+    at even N' a count without the periodic correction, 3N'/2 - 1, would be
+    one short), so at least one must attain it."""
+    at_count = 0
+    for p in mu_extremes[math.inf]:
+        net, obs = observe(p, CundallStrack.min_contacts)
+        prob = balance_problem(net, require_connected=False)
+        assert prob.rank() == 3 * net.n_prime - 2
+        assert net.n_contacts >= net.frictional_isostatic_contacts == -(-(3 * net.n_prime - 1) // 2)
+        assert obs.saddle_order <= net.max_saddle_order == (net.n_prime - 1) // 2
+        assert 2 * net.n_contacts - prob.rank() >= 1           # the self-stress that holds it
+        at_count += net.n_contacts == net.frictional_isostatic_contacts
+    assert at_count >= 1
+
+
 @pytest.mark.parametrize("mu", [1e-12, 1e12, math.inf])
 def test_coulomb_bound_at_every_stored_packing(mu_extremes, mu):
     """|f_t| <= mu f_n on every stored contact, with the tolerance of
