@@ -160,10 +160,11 @@ def test_mu_inf_packings_sit_at_the_frictional_isostatic_count(mu_extremes):
     balance matrix of a periodic cell is 3N' - 2 (the two translations), so
     a stable packing has N_c >= N_c^f = ceil((3N' - 1)/2), i.e. m <= m_max =
     floor((N' - 1)/2).  Jamming onset at mu = inf stops at the first stable
-    state: measured N_c = N_c^f on all four packings (N' = 9, 11, 11, 12;
-    at even N' a count without the periodic correction, 3N'/2 - 1, would be
-    one short), so at least one must attain it."""
-    at_count = 0
+    state: measured N_c = N_c^f on all four packings (N' = 9, 11, 11, 12
+    with 13, 16, 16, 18 contacts).  At odd N' that is below z = 3: the
+    periodic correction z_f = 3 - 1/N' is seen in packings, not only in
+    arithmetic (the uncorrected ceil(3N'/2) would be 14 and 17)."""
+    at_count = below_three = 0
     for p in mu_extremes[math.inf]:
         net, obs = observe(p, CundallStrack.min_contacts)
         prob = balance_problem(net, require_connected=False)
@@ -172,7 +173,8 @@ def test_mu_inf_packings_sit_at_the_frictional_isostatic_count(mu_extremes):
         assert obs.saddle_order <= net.max_saddle_order == (net.n_prime - 1) // 2
         assert 2 * net.n_contacts - prob.rank() >= 1           # the self-stress that holds it
         at_count += net.n_contacts == net.frictional_isostatic_contacts
-    assert at_count >= 1
+        below_three += 2 * net.n_contacts < 3 * net.n_prime
+    assert at_count >= 1 and below_three >= 1
 
 
 @pytest.mark.parametrize("mu", [1e-12, 1e12, math.inf])
