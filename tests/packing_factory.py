@@ -14,7 +14,7 @@ import scipy.optimize
 import scipy.spatial
 
 from framework.physics.packing import (ContactNetwork, Packing, backbone_mask, bidisperse_diameters,
-                               box_for_fraction, find_contacts, minimum_image)
+                               box_for_fraction, find_contacts, minimum_image, row_norms)
 
 
 # --------------------------------------------------------------------------
@@ -31,10 +31,10 @@ def _neighbour_pairs(pos, diam, box, skin):
 
 
 def _energy_and_gradient(x, pairs, diam, box):
-    pos = x.reshape(-1, 2)
+    pos = x.reshape(-1, len(box))
     i, j = pairs[:, 0], pairs[:, 1]
     dr = minimum_image(pos[j] - pos[i], box)
-    r = np.hypot(dr[:, 0], dr[:, 1])
+    r = row_norms(dr)
     s = 0.5 * (diam[i] + diam[j])
     over = r < s
     i, j, dr, r, s = i[over], j[over], dr[over], r[over], s[over]
@@ -63,9 +63,9 @@ def relax(pos, diam, box, gtol=1e-14, max_rounds=20):
         res = scipy.optimize.minimize(
             _energy_and_gradient, pos.ravel(), args=(pairs, diam, box), jac=True,
             method="L-BFGS-B", options=dict(maxiter=200000, maxcor=20, gtol=gtol, ftol=0.0))
-        pos = res.x.reshape(-1, 2)
+        pos = res.x.reshape(-1, len(box))
         energy = float(res.fun)
-        moved = np.max(np.hypot(*minimum_image(pos - start, box).T))
+        moved = np.max(row_norms(minimum_image(pos - start, box)))
         if moved < 0.5 * skin:
             break
     return np.mod(pos, box), energy
@@ -88,39 +88,43 @@ def prerelax(pos, diam, box, gtol=1e-9, skin=2.0, round_iterations=50, max_round
         res = scipy.optimize.minimize(
             _energy_and_gradient, pos.ravel(), args=(pairs, diam, box), jac=True,
             method="L-BFGS-B", options=dict(maxiter=round_iterations, maxcor=20, gtol=gtol, ftol=0.0))
-        pos = res.x.reshape(-1, 2)
-        moved = np.max(np.hypot(*minimum_image(pos - start, box).T))
+        pos = res.x.reshape(-1, len(box))
+        moved = np.max(row_norms(minimum_image(pos - start, box)))
         if moved < 0.15 and res.nit < round_iterations:
             break
     return np.mod(pos, box)
 
 
-def random_packing(n, phi, seed):
+def random_packing(n, phi, seed, d=2):
     """Relaxed random bidisperse packing at fixed ``phi`` (overcompressed
-    above phi_J ~ 0.84, so jammed with more contacts than isostatic).
-    Above N = 128 the start is pre-relaxed (:func:`prerelax`); N <= 128
-    keeps the original path, so the test networks do not change."""
+    above phi_J ~ 0.84 in 2D, ~0.65 in 3D, so jammed with more contacts
+    than isostatic), of disks (``d = 2``) or spheres (``d = 3``).  Above
+    N = 128 the start is pre-relaxed (:func:`prerelax`); N <= 128 keeps the
+    original path, so the test networks do not change."""
     rng = np.random.default_rng(seed)
     diam = bidisperse_diameters(n)
-    box = box_for_fraction(diam, phi)
-    start = rng.uniform(0.0, 1.0, (n, 2)) * box
+    box = box_for_fraction(diam, phi, d)
+    start = rng.uniform(0.0, 1.0, (n, d)) * box
     if n > 128:
         start = prerelax(start, diam, box)
     pos, energy = relax(start, diam, box)
     return Packing(pos, diam, box, energy=energy)
 
 
-def jammed_onset_packing(n, seed, phi_start=0.86, v_window=(1e-13, 4e-13), max_steps=80):
+def jammed_onset_packing(n, seed, phi_start=None, v_window=(1e-13, 4e-13), max_steps=80, d=2):
     """Isostatic packing at jamming onset: bisection in phi until the relaxed
-    energy per disk lies in ``v_window`` (overlaps ~ 1e-6).  Each trial
-    rescales the last state with V/N above the window."""
-    hi = random_packing(n, phi_start, seed)
+    energy per particle lies in ``v_window`` (overlaps ~ 1e-6).  Each trial
+    rescales the last state with V/N above the window.  Disks (``d = 2``,
+    starting at phi = 0.86) or spheres (``d = 3``, starting at 0.70)."""
+    if phi_start is None:
+        phi_start = 0.86 if d == 2 else 0.70
+    hi = random_packing(n, phi_start, seed, d)
     phi_hi, phi_lo = phi_start, None
     diam = hi.diameters
     lo_v, hi_v = v_window
     for _ in range(max_steps):
         phi = 0.5 * (phi_hi + phi_lo) if phi_lo is not None else phi_hi - 0.01
-        box = box_for_fraction(diam, phi)
+        box = box_for_fraction(diam, phi, d)
         pos, energy = relax(hi.positions * (box / hi.box), diam, box)
         v = energy / n
         if lo_v <= v <= hi_v:
@@ -141,6 +145,14 @@ def fcc_packing(cells: int, squeeze: float = 1e-3, sigma: float = 1.0) -> Packin
     cs = np.array([(i, j, k) for i in range(cells) for j in range(cells) for k in range(cells)])
     pos = ((cs[:, None, :] + basis[None]) * a).reshape(-1, 3)
     return Packing(pos, np.full(len(pos), sigma), np.full(3, cells * a))
+
+
+def harmonic_gradient(packing: Packing) -> np.ndarray:
+    """(N, d) gradient of the harmonic energy of ``packing`` with respect to
+    the positions (what :func:`relax` minimises)."""
+    pairs = _neighbour_pairs(packing.positions, packing.diameters, packing.box, 0.0)
+    _, grad = _energy_and_gradient(packing.positions.ravel(), pairs, packing.diameters, packing.box)
+    return grad.reshape(packing.n, packing.d)
 
 
 def harmonic_contact_forces(packing: Packing, seed: int | None = None) -> dict:

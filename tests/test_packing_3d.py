@@ -25,6 +25,7 @@ from plugins.contact_laws.frictionless import Frictionless
 
 from conftest import run_doc_examples
 from packing_factory import fcc_packing as fcc
+from packing_factory import harmonic_contact_forces, harmonic_gradient, jammed_onset_packing
 
 EPS = np.finfo(np.float64).eps
 
@@ -187,6 +188,39 @@ def test_rank_of_the_3d_balance_matrix_is_what_counting_says(seed):
     fprob = balance_problem(fl, frictional=False, require_connected=False)
     assert fprob.matrix.shape == (3 * fl.n_prime, fl.n_contacts) and fl.n_contacts > 3 * fl.n_prime
     assert fprob.rank() == 3 * fl.n_prime - 3
+
+
+@pytest.fixture(scope="module")
+def onset_spheres():
+    """Frictionless spheres at jamming onset (tests/packing_factory.py: harmonic
+    L-BFGS, bisection in phi to V/N in [1e-13, 4e-13]), N = 16, three seeds;
+    about half a second each."""
+    return [jammed_onset_packing(16, seed, d=3) for seed in range(3)]
+
+
+def test_3d_jamming_onset_packings_are_isostatic_with_the_periodic_count(onset_spheres):
+    """Physics against counting: frictionless spheres at jamming onset have
+    exactly N_c = N_c^0 = 3N' - 2 backbone contacts (m = 0; measured N' = 15,
+    14, 16), the balance matrix has rank 3N' - 3 (three translations) and
+    a single self-stress, and the harmonic contact forces are that
+    self-stress up to the relaxation's remaining gradient: the balance
+    matrix applied to them is minus the energy gradient of the harmonic
+    potential, particle by particle (the same O(1e-6) terms summed in
+    another order: 1e-20 absolute).  L-BFGS stops with |grad V| ~ 1e-11
+    against forces ~1e-6, so their certificate residual is ~1e-5 (measured
+    <= 1.3e-5, asserted < 1e-4)."""
+    for p in onset_spheres:
+        net, obs = observe(p, rattler_threshold(3, frictional=False))
+        assert p.d == 3 and 0.60 < p.phi < 0.66
+        assert obs.n_contacts == net.isostatic_contacts == 3 * obs.n_prime - 2 and obs.saddle_order == 0
+        assert len(net.pairs) == net.n_contacts              # the rattlers touch nothing
+        prob = balance_problem(net, frictional=False)
+        assert prob.rank() == 3 * obs.n_prime - 3 and prob.null_space().shape[1] == 1
+        cf = harmonic_contact_forces(p)
+        grad = harmonic_gradient(p)[prob.disks]              # (N', 3)
+        np.testing.assert_allclose(prob.matrix @ prob.gather(cf["f_n"]), -grad.T.ravel(), rtol=0, atol=1e-20)
+        cert = check_certificate(net, cf["f_n"], np.zeros((len(net.pairs), 3)))
+        assert cert.residual < 1e-4 and cert.proves(0.0, residual_tol=1e-4)
 
 
 def test_a_sphere_with_two_contacts_spins_freely_about_its_chord():

@@ -220,7 +220,7 @@ def _check_contact_arrays(arrays: dict | None, name: str, tangential: str, d: in
                              f"in {d}D, got {np.shape(a)}")
 
 
-def _row_norms(b: np.ndarray) -> np.ndarray:
+def row_norms(b: np.ndarray) -> np.ndarray:
     """|b| of each row of a (k, d) array (np.hypot in 2D, as it always was)."""
     if b.shape[1] == 2:
         return np.hypot(b[:, 0], b[:, 1])
@@ -253,7 +253,7 @@ def find_contacts(positions: np.ndarray, diameters: np.ndarray, box: np.ndarray)
     out_p, out_s, out_b, out_d = [], [], [], []
     for sh in shifts_used:
         b = dr + sh * box
-        dist = _row_norms(b)
+        dist = row_norms(b)
         hit = dist < s
         if np.any(hit):
             out_p.append(np.stack([i[hit], j[hit]], axis=1))
