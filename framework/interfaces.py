@@ -88,7 +88,11 @@ class ContactLaw(Plugin):
       which the kernel updates in place.  The energy includes every stored
       (e.g. tangential spring) energy.  :meth:`new_state` and
       :meth:`history_of` convert between that tuple and the stored history
-      ``{pairs, shifts, u_t}`` (``find_contacts`` convention).
+      ``{pairs, shifts, u_t}`` (``find_contacts`` convention; shapes in d in
+      :mod:`framework.physics.packing`: ``shifts`` (k, d), ``u_t`` (k,) in
+      2D, (k, 3) lab-frame tangent-plane vectors in 3D, which
+      :class:`Packing` checks).  The kernel signature above is that of the
+      2D laws (dpos (N, 2), dtheta (N,)).
     """
 
     kind = "contact_law"
@@ -158,7 +162,7 @@ class RelaxResult:
     max_force: float
     steps: int
     status: str  # "converged" | "below_floor" | "max_steps" | "capacity_exceeded"
-    angles: np.ndarray | None = None   # laws with rotations
+    angles: np.ndarray | None = None   # laws with rotations: (N,) in 2D, rotation vectors (N, 3) in 3D
     history: dict | None = None        # laws with history: {pairs, shifts, u_t}
 
     @property
