@@ -26,10 +26,11 @@ Conventions (see docs/architecture.md):
 * Contacts are pairs with ``r_ij < s_ij = (d_i + d_j) / 2`` in the stored
   (relaxed) state, exactly as in the paper.
 * Tangential history of a frictional law (``Packing.history``): ``pairs``
-  (k, 2), ``shifts`` (k, d) and ``u_t``: in 2D a scalar per contact, (k,),
-  the displacement along t = (-n_y, n_x); in 3D a vector per contact,
-  (k, 3), in the lab frame, lying in the contact's tangent plane (normal to
-  n = r_ij / |r_ij|), the spring's stretch at j relative to i.  Per-contact
+  (k, 2), ``shifts`` (k, d) and ``u_t``, the accumulated tangential
+  displacement of j's contact point relative to i's: in 2D a scalar per
+  contact, (k,), along t = (-n_y, n_x); in 3D a vector per contact, (k, 3),
+  in the lab frame, lying in the contact's tangent plane (normal to
+  n = r_ij / |r_ij|).  Per-contact
   forces (``Packing.contact_forces``) follow the same rule: ``f_t`` (k,)
   along t in 2D, (k, 3) lab-frame vector in the tangent plane in 3D, the
   force on j; ``f_n`` (k,) >= 0 repulsive in both.
