@@ -19,6 +19,12 @@ which holds the 1/sqrt(distance) divergence of J at a fold in lambda.
 This is second-order accurate in the grid spacing where mu_min and J are
 smooth, and V(inf) is the trapezoidal measure of the branch clipped at its
 ends.  Summing over branches and parents is done by the caller.
+
+Nothing here depends on the dimension of the packing: the grids live in
+the m-dimensional space of the branch's parameters, and the dimension d
+enters only through the element J the caller computes (the tangent
+vectors du/ds of the position map have d N components, for disks or
+spheres alike).
 """
 from __future__ import annotations
 
