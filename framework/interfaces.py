@@ -84,6 +84,15 @@ class ContactLaw(Plugin):
       (e.g. tangential spring) energy.  :meth:`new_state` and
       :meth:`history_of` convert between that tuple and the stored history
       ``{pairs, shifts, u_t}`` (``find_contacts`` convention).
+    * Dimension is a property of the scene: ``len(box)`` is d = 2 or 3 and
+      positions, velocities, displacements and forces are (N, d).  In 3D the
+      rotational arrays ``omega``, ``dtheta`` (rotation vectors omega dt) and
+      ``torques_out`` are (N, 3) instead of (N,), and the stored history has
+      ``shifts`` (k, 3) and ``u_t`` (k, 3) (lab-frame tangent vectors).
+      :meth:`new_state` learns d from ``box`` (or ``dim`` without one).
+    * :meth:`inertia_factor` is the c of the moment of inertia
+      I = c m (d_i / 2)^2 (m = 1) that the minimizers integrate rotations
+      with: 1/2 (uniform disk) in 2D, 2/5 (solid sphere) in 3D by default.
     """
 
     kind = "contact_law"
@@ -106,10 +115,18 @@ class ContactLaw(Plugin):
         force on j) and ``sliding`` (bool)."""
 
     def pressure(self, packing: Packing) -> float:
-        """Virial pressure P = (1 / 2A) sum_c f_n,c r_c in 2D (the tangential
-        part of each contact force is normal to r and does not contribute)."""
+        """Virial pressure P = (1 / d V) sum_c f_n,c r_c, V the area (d = 2) or
+        volume (d = 3) of the cell (the tangential part of each contact force
+        is normal to r and does not contribute)."""
         cf = self.contact_forces(packing)
-        return float(np.sum(cf["f_n"] * cf["distances"]) / (2.0 * np.prod(packing.box)))
+        return float(np.sum(cf["f_n"] * cf["distances"]) / (len(packing.box) * np.prod(packing.box)))
+
+    def inertia_factor(self, dim: int) -> float:
+        """c in I = c m (d/2)^2 (m = 1) for particles of dimension ``dim``:
+        1/2, a uniform disk, in 2D; 2/5, a solid sphere, in 3D."""
+        if dim not in (2, 3):
+            raise ValueError(f"particles are disks (2) or spheres (3), not dimension {dim}")
+        return 0.5 if dim == 2 else 0.4
 
     def new_state(self, n: int, history: dict | None = None, positions=None, box=None) -> tuple:
         """Kernel state of a law with history, optionally filled from a stored
@@ -173,6 +190,14 @@ class Minimizer(Plugin):
     state (history slots, neighbour list) overflowed: the result is invalid.
     A minimizer that cannot serve a law raises ``TypeError`` from
     :meth:`kernel`.
+
+    Spheres: ``kernel(law, dim=3)`` hands out relax functions with the same
+    signatures for positions (N, 3) and, with rotations, ``theta`` (N, 3),
+    the accumulated rotation vector sum(omega dt) (not an orientation: a
+    sphere's orientation does not enter the physics); they integrate the
+    rotations with the law's :meth:`ContactLaw.inertia_factor`.
+    ``kernel(law)`` is the 2D one, so a minimizer written for disks keeps
+    working unchanged.
     """
 
     kind = "minimizer"
@@ -191,19 +216,30 @@ class Minimizer(Plugin):
             raise TypeError(f"minimizer {self.name!r} cannot serve contact law {law.name!r} "
                             "(history without rotations)")
 
+    def require_dimension(self, law: ContactLaw, dim: int) -> None:
+        """Refuse a dimension other than 2 or 3 (``ValueError``) and a 2D law
+        with rotations whose disks are not uniform (``TypeError``: the 2D
+        rotational kernels integrate I = m d^2 / 8)."""
+        if dim not in (2, 3):
+            raise ValueError(f"minimizer {self.name!r}: particles are disks (2) or spheres (3), not dimension {dim}")
+        if dim == 2 and law.needs_rotation and law.inertia_factor(2) != 0.5:
+            raise TypeError(f"minimizer {self.name!r} integrates disk rotations with I = m d^2 / 8; contact law "
+                            f"{law.name!r} asks for I = {law.inertia_factor(2)!r} m (d/2)^2")
+
     @abstractmethod
-    def kernel(self, law: ContactLaw):
-        """Return ``(numba_relax, min_params)`` for ``law``."""
+    def kernel(self, law: ContactLaw, dim: int = 2):
+        """Return ``(numba_relax, min_params)`` for ``law`` in ``dim`` dimensions."""
 
     def relax(self, law: ContactLaw, packing: Packing, floor: float = 0.0) -> RelaxResult:
-        """Relax ``packing`` (a copy) with ``law`` at fixed box."""
-        relax, mp = self.kernel(law)
+        """Relax ``packing`` (a copy) with ``law`` at fixed box (d = len(box))."""
+        dim = len(packing.box)
+        relax, mp = self.kernel(law) if dim == 2 else self.kernel(law, dim=dim)
         pos = np.array(packing.positions, dtype=np.float64, copy=True)
         fk, lp = law.force_kernel(packing.n, packing.box, packing.diameters)
         if not law.needs_rotation:
             e, fmax, steps, code = relax(fk, pos, packing.diameters, packing.box, lp, mp, floor)
             return RelaxResult(pos, float(e), float(fmax), int(steps), self.STATUS[int(code)])
-        theta = (np.zeros(packing.n) if packing.angles is None
+        theta = (np.zeros(packing.n if dim == 2 else (packing.n, dim)) if packing.angles is None
                  else np.array(packing.angles, dtype=np.float64, copy=True))
         state = law.new_state(packing.n, packing.history, packing.positions, packing.box)
         e, fmax, steps, code = relax(fk, pos, theta, packing.diameters, packing.box, lp, state, mp, floor)

@@ -3,7 +3,9 @@
 The force on j from i is (1 - r/s)/s along the unit vector from i to j
 (eps = 1), i.e. a linear spring of stiffness 1/s^2 in the overlap s - r.
 
-Two numba kernels with one signature, ``kernel(pos, diam, box, lp, F) -> V``:
+Two numba kernels with one signature, ``kernel(pos, diam, box, lp, F) -> V``
+(disks; spheres, ``len(box) == 3``, get the kernels of
+:mod:`plugins.contact_laws.frictionless_3d` with the same signature):
 
 * :func:`forces_all_pairs` loops over all pairs (best for small N);
 * :func:`forces_cells` uses a linked-cell list rebuilt on each call (O(N)).
@@ -217,6 +219,10 @@ class Frictionless(ContactLaw):
         # linked cells only pay with >= 3 cells per side of size max(d)
         cells_ok = float(np.min(box)) >= 3.0 * float(np.max(diameters))
         use_cells = p.neighbor == "cells" or (p.neighbor == "auto" and n >= p.cells_from_n)
+        if len(box) == 3:  # spheres: plugins/contact_laws/frictionless_3d.py
+            from plugins.contact_laws.frictionless_3d import forces_all_pairs_3d, forces_cells_3d
+            kernel = forces_cells_3d if (use_cells and cells_ok) else forces_all_pairs_3d
+            return kernel, np.zeros(0, dtype=np.float64)
         kernel = forces_cells if (use_cells and cells_ok) else forces_all_pairs
         return kernel, np.zeros(0, dtype=np.float64)
 

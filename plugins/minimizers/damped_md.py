@@ -24,6 +24,10 @@ Defaults: dt = 0.1 (velocity Verlet is stable for omega dt < 2; the stiffest
 contact modes have omega ~ 3.5 with k_t / k_n = 2/7, ~5 with k_t / k_n = 1);
 gamma = 0.3, a compromise between the fast contact modes (critically damped
 at gamma ~ 2 omega) and the soft modes near jamming (underdamped either way).
+
+Spheres: ``DampedMD.kernel(law, dim=3)`` hands out the 3D integrators of
+:mod:`plugins.minimizers.damped_md_3d` (angular velocities (N, 3), the law's
+moment of inertia); the functions here serve disks only.
 """
 from __future__ import annotations
 
@@ -163,10 +167,16 @@ class DampedMD(Minimizer):
     name = "damped_md"
     Params = DampedMDParams
 
-    def kernel(self, law: ContactLaw):
+    def kernel(self, law: ContactLaw, dim: int = 2):
         self.require_support(law)
+        self.require_dimension(law, dim)
         p = self.params
         mp = np.array([p.dt, p.gamma, p.gamma_rot, p.ftol, p.ftol_abs, p.max_steps], dtype=np.float64)
+        if dim == 3:  # spheres: plugins/minimizers/damped_md_3d.py
+            from plugins.minimizers import damped_md_3d
+            if law.needs_rotation:
+                return damped_md_3d.damped_relax_rot_3d, np.append(mp, law.inertia_factor(3))
+            return damped_md_3d.damped_relax_3d, mp
         return (damped_relax_rot if law.needs_rotation else damped_relax), mp
 
 

@@ -27,6 +27,10 @@ the force components and |T_i| / (d_i / 2) is below the tolerance above
 *and* the rms generalised speed sqrt(2K/N) is below the same tolerance
 (mass 1 and k_n = 1 make speed and force commensurate), so a state that
 is still creeping (slowly sliding contacts) is not taken as static.
+
+Spheres: ``Fire.kernel(law, dim=3)`` hands out the 3D functions of
+:mod:`plugins.minimizers.fire_3d` (angular velocities (N, 3), the law's
+moment of inertia); the functions here serve disks only.
 """
 from __future__ import annotations
 
@@ -243,11 +247,17 @@ class Fire(Minimizer):
     name = "fire"
     Params = FireParams
 
-    def kernel(self, law: ContactLaw):
+    def kernel(self, law: ContactLaw, dim: int = 2):
         self.require_support(law)
+        self.require_dimension(law, dim)
         p = self.params
         mp = np.array([p.dt0, p.dt_max, p.dt_min, p.n_min, p.f_inc, p.f_dec, p.alpha0,
                        p.f_alpha, p.ftol, p.ftol_abs, p.max_steps], dtype=np.float64)
+        if dim == 3:  # spheres: plugins/minimizers/fire_3d.py
+            from plugins.minimizers import fire_3d
+            if law.needs_rotation:
+                return fire_3d.fire_relax_rot_3d, np.append(mp, law.inertia_factor(3))
+            return fire_3d.fire_relax_3d, mp
         return (fire_relax_rot if law.needs_rotation else fire_relax), mp
 
 
