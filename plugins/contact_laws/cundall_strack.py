@@ -25,6 +25,12 @@ image, n = r / |r|, t = (-n_y, n_x), overlap delta = s - r, s = (d_i + d_j)/2):
 * force f_t t on j, -f_t t on i; torque -a_i f_t on i and -a_j f_t on j.
   Moment of inertia of a disk: m d^2 / 8 (mass 1).
 
+Spheres (``len(box) == 3``, positions (N, 3)): the same law with a vector
+tangential spring carried in the contact's tangent plane, in
+:mod:`plugins.contact_laws.cundall_strack_3d`; every method below
+dispatches there by the dimension of the scene, and the 2D kernels are
+unchanged.
+
 Energy: V = sum_c (k_n delta^2 + k_t u_t^2) / 2 (the tangential springs
 count, so the jamming V/N window includes them).
 
@@ -68,6 +74,7 @@ from pydantic import Field, field_validator
 from framework.interfaces import ContactLaw, Params
 from framework.physics.packing import Packing, find_contacts, minimum_image
 from framework.plugins import hookimpl
+from plugins.contact_laws import cundall_strack_3d as cs3
 from plugins.contact_laws.cells import bin_disks
 from plugins.contact_laws.frictionless import Frictionless
 
@@ -367,12 +374,18 @@ class CundallStrack(ContactLaw):
         cells_ok = float(np.min(box)) >= 3.0 * (float(np.max(diameters)) + p.skin)
         use_cells = p.neighbor == "cells" or (p.neighbor == "auto" and n >= p.cells_from_n)
         lp = np.array([p.mu, p.kt_ratio, p.damping, p.skin, 1.0 if (use_cells and cells_ok) else 0.0])
+        if len(box) == 3:
+            return cs3.cs_forces_3d, lp
         return cs_forces, lp
 
-    def new_state(self, n: int, history: dict | None = None, positions=None, box=None) -> tuple:
+    def new_state(self, n: int, history: dict | None = None, positions=None, box=None,
+                  dim: int | None = None) -> tuple:
         """Empty history table and neighbour list for n disks; with ``history``
         (stored convention) and the ``positions``/``box`` it refers to, the
-        table is filled from it."""
+        table is filled from it.  Spheres: ``len(box) == 3`` or, without a
+        box, ``dim=3``."""
+        if (len(box) if box is not None else (dim or 2)) == 3:
+            return cs3.new_state_3d(n, history, positions, box)
         state = (np.full(n * SLOTS, -1, dtype=np.int64), np.zeros((n * SLOTS, 2), dtype=np.int64),
                  np.zeros(n * SLOTS), np.zeros(n * NEIGHBORS, dtype=np.int64),
                  np.zeros(n * NEIGHBORS, dtype=np.int64), np.zeros((n * NEIGHBORS, 2), dtype=np.int64),
@@ -397,6 +410,8 @@ class CundallStrack(ContactLaw):
     def history_of(self, state: tuple, positions, box) -> dict:
         """The history table as ``{pairs, shifts, u_t}`` (find_contacts convention,
         sorted by (i, j, shift)); ``positions`` are those the table refers to."""
+        if state[1].shape[1] == 3:
+            return cs3.history_of_3d(state, positions, box)
         hist_j, hist_n, hist_u = state[0], state[1], state[2]
         k = np.flatnonzero(hist_j >= 0)
         i = k // SLOTS
@@ -414,7 +429,10 @@ class CundallStrack(ContactLaw):
     def contact_forces(self, packing: Packing) -> dict:
         """Static per-contact forces: f_n = (1 - r/s)/s, f_t = -k_t u_t from the
         stored history (0 for a contact without one); ``sliding`` when
-        |f_t| >= mu f_n (1 - SLIDING_RTOL), SLIDING_RTOL = 1e-4."""
+        |f_t| >= mu f_n (1 - SLIDING_RTOL), SLIDING_RTOL = 1e-4.  Spheres:
+        f_t (k, 3), the lab-frame tangential force on j."""
+        if len(packing.box) == 3:
+            return cs3.contact_forces_3d(self.params, packing, SLIDING_RTOL)
         pairs, shifts, branch, dist = find_contacts(packing.positions, packing.diameters, packing.box)
         s = 0.5 * (packing.diameters[pairs[:, 0]] + packing.diameters[pairs[:, 1]])
         f_n = (1.0 - dist / s) / s
@@ -426,6 +444,8 @@ class CundallStrack(ContactLaw):
                 "sliding": sliding & (f_n > 0)}
 
     def energy(self, packing: Packing) -> float:
+        if len(packing.box) == 3:
+            return cs3.energy_3d(self.params, packing)
         cf = self.contact_forces(packing)
         s = 0.5 * (packing.diameters[cf["pairs"][:, 0]] + packing.diameters[cf["pairs"][:, 1]])
         kt = self.params.kt_ratio / s ** 2
