@@ -309,9 +309,10 @@ def cs_forces_3d(pos, vel, omega, dpos, drot, diam, box, lp, state, F, T):
                 nl_slot[c] = -1
             continue
         r = np.sqrt(r2)
-        nx = dx / r
-        ny = dy / r
-        nz = dz / r
+        inv_r = 1.0 / r
+        nx = dx * inv_r
+        ny = dy * inv_r
+        nz = dz * inv_r
         kn = 1.0 / (s * s)
         delta = s - r
         e += 0.5 * kn * delta * delta
@@ -352,9 +353,9 @@ def cs_forces_3d(pos, vel, omega, dpos, drot, diam, box, lp, state, F, T):
             uz += gz
         kt = ktr * kn
         fmax = mu * kn * delta  # the spring obeys the static (elastic) bound
-        um = np.sqrt(ux * ux + uy * uy + uz * uz)
-        if kt * um > fmax:  # slide: back onto the Coulomb sphere
-            sc = fmax / (kt * um)
+        uu = ux * ux + uy * uy + uz * uz
+        if kt * kt * uu > fmax * fmax:  # slide: back onto the Coulomb sphere
+            sc = fmax / (kt * np.sqrt(uu))
             ux *= sc
             uy *= sc
             uz *= sc
