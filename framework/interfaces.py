@@ -112,7 +112,8 @@ class ContactLaw(Plugin):
     def contact_forces(self, packing: Packing) -> dict:
         """Per-contact forces of a stored packing: ``pairs``, ``shifts``,
         ``distances``, ``f_n`` (>= 0, repulsive), ``f_t`` (along t = (-n_y, n_x),
-        force on j) and ``sliding`` (bool)."""
+        force on j; for spheres the lab-frame tangential force vector on j,
+        shape (k, 3)) and ``sliding`` (bool)."""
 
     def pressure(self, packing: Packing) -> float:
         """Virial pressure P = (1 / d V) sum_c f_n,c r_c, V the area (d = 2) or
