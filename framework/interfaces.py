@@ -129,9 +129,11 @@ class ContactLaw(Plugin):
             raise ValueError(f"particles are disks (2) or spheres (3), not dimension {dim}")
         return 0.5 if dim == 2 else 0.4
 
-    def new_state(self, n: int, history: dict | None = None, positions=None, box=None) -> tuple:
+    def new_state(self, n: int, history: dict | None = None, positions=None, box=None,
+                  dim: int | None = None) -> tuple:
         """Kernel state of a law with history, optionally filled from a stored
-        ``history`` (which refers to ``positions`` and ``box``)."""
+        ``history`` (which refers to ``positions`` and ``box``); the dimension
+        is ``len(box)``, or ``dim`` (default 2) when no box is given."""
         raise NotImplementedError(f"contact law {self.name!r} keeps no history")
 
     def history_of(self, state: tuple, positions, box) -> dict:
@@ -222,7 +224,8 @@ class Minimizer(Plugin):
         with rotations whose disks are not uniform (``TypeError``: the 2D
         rotational kernels integrate I = m d^2 / 8)."""
         if dim not in (2, 3):
-            raise ValueError(f"minimizer {self.name!r}: particles are disks (2) or spheres (3), not dimension {dim}")
+            raise ValueError(f"minimizer {self.name!r}: particles are disks (2) or spheres (3), "
+                             f"not dimension {dim}")
         if dim == 2 and law.needs_rotation and law.inertia_factor(2) != 0.5:
             raise TypeError(f"minimizer {self.name!r} integrates disk rotations with I = m d^2 / 8; contact law "
                             f"{law.name!r} asks for I = {law.inertia_factor(2)!r} m (d/2)^2")

@@ -249,6 +249,26 @@ def test_applied_force_obeys_the_bound_with_a_dashpot():
     assert clipped > 10
 
 
+def test_cell_list_gives_the_all_pairs_trajectory():
+    """N = 512 at phi = 0.68 (5 cells of side >= max(d) + skin per edge): the
+    Verlet list from 3D linked cells holds the same pairs as the one from all
+    pairs, so 400 sliding steps give the same trajectory up to the round-off
+    of summing contacts in another order: 3e-14 measured, 1e-10 allowed (far
+    below the 1e-2 overlaps; chaos amplifies 1e-16 by well under 1e6 in 20
+    time units)."""
+    pos, vel, d, box = dense_state(n=512, phi=0.68, v_rms=0.05)
+    runs = {}
+    for nb in ("all_pairs", "cells"):
+        law = CundallStrack({"mu": 0.1, "neighbor": nb})
+        assert law.force_kernel(512, box, d)[1][cs3.USE_CELLS] == (1.0 if nb == "cells" else 0.0)
+        runs[nb] = Dynamics(law, pos, vel, d, box)
+        runs[nb].run(400, 0.05)
+    assert runs["cells"].state[-1][2] > 1                     # the list was rebuilt while moving
+    assert runs["cells"].contacts() == runs["all_pairs"].contacts()
+    np.testing.assert_allclose(runs["cells"].pos, runs["all_pairs"].pos, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(runs["cells"].omega, runs["all_pairs"].omega, rtol=0, atol=1e-10)
+
+
 def test_frame_carry_keeps_the_spring_exactly():
     """Rotating a loaded pair without any displacement of its contact points
     (dpos = dtheta = 0, only the normal turns) is the carry alone: |u_t| is
