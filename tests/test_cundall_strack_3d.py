@@ -424,3 +424,28 @@ def test_relax_reaches_force_and_torque_balance(minimizer):
     assert law.energy(scene) == pytest.approx(r.energy, rel=1e-12)
     again = minimizer.relax(law, scene)
     assert again.status == "converged" and again.steps == 0
+
+
+# -- the same model as LAMMPS GRANULAR ----------------------------------------
+def test_agrees_with_lammps_granular_over_300_steps():
+    """The benchmark's system (N = 128 spheres at phi = 0.68, mu = 0.1, dt = 0.05)
+    run 300 steps by us and by LAMMPS (sphere, nve/sphere, hooke +
+    linear_history) from the same state; skipped without LAMMPS.  The models
+    differ by design at O(overlap) ~ 1e-2 (lever arms of the slip, LAMMPS'
+    half-step normal), measured 2.8e-4 in position and 4.8e-2 of max|omega| in
+    angular velocity.  Allowed: 1.5e-3 and 0.15.  A wrong model is far off:
+    I = m r^2 / 2 instead of 2/5 gives 4e-3 and 0.61, k_t 22% too stiff 3e-3
+    and 0.58, mu = 0.2 gives 2e-2 and 1.7 (measured with the same script)."""
+    from benchmarks.bench_cs_dynamics_3d import lammps_run, load_lammps, ours, start_state
+
+    lammps = load_lammps()
+    if lammps is None:
+        pytest.skip("LAMMPS not installed (pip install lammps mpich): a benchmark dependency")
+    n = 128
+    pos, vel, d, box = start_state(n, 0.01)
+    _, _, x_ours, w_ours = ours(n, pos, vel, d, box, 300, "all_pairs")
+    _, x_lmp, w_lmp = lammps_run(lammps, n, pos, vel, d, box, 300, 0.3)
+    dx = x_ours - x_lmp
+    assert np.abs(dx - box * np.round(dx / box)).max() < 1.5e-3
+    assert np.abs(w_ours - w_lmp).max() < 0.15 * np.abs(w_lmp).max()
+    assert np.abs(w_lmp).max() > 1e-3   # the spheres do spin: the comparison has content
