@@ -25,7 +25,7 @@ from numba import njit
 
 from plugins.minimizers.damped_md import DT, FTOL, FTOL_ABS, GAMMA, GAMMA_ROT, MAX_STEPS, _tolerance
 from plugins.minimizers.fire import _max_abs
-from plugins.minimizers.fire_3d import max_force_torque_3d
+from plugins.minimizers.fire_3d import max_force_torque_3d, speed2_3d
 
 INERTIA = 6  # entry of the parameter array after the 2D ones: c in I = c m (d/2)^2
 
@@ -74,6 +74,7 @@ def damped_relax_rot_3d(force_kernel, pos, theta, diam, box, lp, state, mp, floo
     gamma_rot = mp[GAMMA_ROT]
     c = mp[INERTIA]
     max_steps = int(mp[MAX_STEPS])
+    inertia = c * diam * diam / 4.0
     F = np.zeros_like(pos)
     T = np.zeros_like(pos)
     vel = np.zeros_like(pos)
@@ -87,13 +88,8 @@ def damped_relax_rot_3d(force_kernel, pos, theta, diam, box, lp, state, mp, floo
         if e / n < floor:
             return e, fmax, step, 1
         tol = _tolerance(e, n, mp[FTOL], mp[FTOL_ABS])
-        if fmax < tol:
-            kin2 = 0.0
-            for i in range(n):
-                for k in range(3):
-                    kin2 += vel[i, k] ** 2 + c * diam[i] * diam[i] / 4.0 * omega[i, k] ** 2
-            if kin2 < n * tol * tol:
-                return e, fmax, step, 0
+        if fmax < tol and speed2_3d(vel, omega, inertia) < n * tol * tol:
+            return e, fmax, step, 0
         if step == max_steps:
             break
         e = md_steps_3d(force_kernel, pos, vel, theta, omega, diam, box, lp, state, F, T, dt, gamma,

@@ -42,6 +42,16 @@ def max_force_torque_3d(F, T, diam):
     return m
 
 
+@njit(cache=True)
+def speed2_3d(v, w, inertia):
+    """sum_i |v_i|^2 + I_i |omega_i|^2, twice the kinetic energy (mass 1)."""
+    k2 = 0.0
+    for i in range(v.shape[0]):
+        for k in range(3):
+            k2 += v[i, k] * v[i, k] + inertia[i] * w[i, k] * w[i, k]
+    return k2
+
+
 @njit(cache=False)  # takes a kernel argument: see docs/friction.md, 'Compilation'
 def fire_relax_3d(force_kernel, pos, diam, box, lp, mp, floor):
     """Relax ``pos`` (N, 3) in place; returns (energy, max_force, steps, status),
@@ -130,13 +140,8 @@ def fire_relax_rot_3d(force_kernel, pos, theta, diam, box, lp, state, mp, floor)
         if e / n < floor:
             return e, fmax, step, 1
         tol = max(ftol * np.sqrt(2.0 * e / n), ftol_abs)
-        if fmax < tol:
-            kin2 = 0.0
-            for i in range(n):
-                for k in range(3):
-                    kin2 += v[i, k] * v[i, k] + inertia[i] * w[i, k] * w[i, k]
-            if kin2 < n * tol * tol:
-                return e, fmax, step, 0
+        if fmax < tol and speed2_3d(v, w, inertia) < n * tol * tol:
+            return e, fmax, step, 0
         if step == max_steps:
             break
         power = 0.0
