@@ -4,11 +4,12 @@ independent contact search, and relaxation to force balance."""
 import numpy as np
 import pytest
 
+from plugins.contact_laws import frictionless
 from plugins.contact_laws.frictionless import Frictionless
 from plugins.contact_laws.frictionless_3d import forces_all_pairs_3d, forces_cells_3d
 from plugins.minimizers.damped_md import DampedMD
 from plugins.minimizers.fire import Fire
-from tests.spheres import Scene, contacts_nd, cube_for_fraction, sphere_diameters
+from tests.spheres import Scene, contacts_nd, cube_for_fraction, find_contacts_takes_3d, sphere_diameters
 
 KERNELS = [forces_all_pairs_3d, forces_cells_3d]
 
@@ -100,3 +101,28 @@ def test_relax_reaches_force_balance(minimizer, rng):
     # the reference recomputes the same forces to round-off (1e-12 of the tolerance's scale)
     assert np.abs(f_ref).max() < 1e-5 * np.sqrt(2 * v_ref / n) * (1 + 1e-6)
     assert v_ref / n > 1e-4  # jammed: the balance is between real contact forces
+
+
+@pytest.mark.parametrize("n, phi", [(4, 0.7), (64, 0.7)])
+def test_virial_pressure_is_minus_the_energy_derivative_in_volume(n, phi, rng, monkeypatch):
+    """P = (1/3V) sum f_n r (ContactLaw.pressure with d = 3) equals -dE/dV
+    under affine compression of positions and box; the law's Python
+    references (find_contacts until the d-general one lands: tests/spheres.py)
+    against the kernel's energy."""
+    if not find_contacts_takes_3d():
+        monkeypatch.setattr(frictionless, "find_contacts", contacts_nd)
+    pos, d, box = config(rng, n, phi)
+    law = Frictionless()
+    scene = Scene(pos, d, box)
+    assert law.energy(scene) == pytest.approx(energy(forces_all_pairs_3d, pos, d, box), rel=1e-12)
+    p_virial = law.pressure(scene)
+
+    def v(scale):
+        return energy(forces_all_pairs_3d, pos * scale, d, box * scale)
+
+    h = 1e-6
+    # V(s) = s^3 V: dE/dV = (dE/ds) / (3 V) at s = 1; central difference,
+    # truncation ~h^2, round-off ~1e-16 E / h: 1e-7 relative is safe
+    dv_ds = (v(1 + h) - v(1 - h)) / (2 * h)
+    assert p_virial == pytest.approx(-dv_ds / (3 * np.prod(box)), rel=1e-7)
+    assert p_virial > 0
