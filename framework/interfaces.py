@@ -141,7 +141,7 @@ class ContactLaw(Plugin):
         (2D) or volume (3D) (the tangential part of each contact force is
         normal to r and does not contribute)."""
         cf = self.contact_forces(packing)
-        return float(np.sum(cf["f_n"] * cf["distances"]) / (float(packing.d) * np.prod(packing.box)))
+        return float(np.sum(cf["f_n"] * cf["distances"]) / (len(packing.box) * np.prod(packing.box)))
 
     def inertia_factor(self, dim: int) -> float:
         """c in I = c m (d/2)^2 (m = 1) for particles of dimension ``dim``:
