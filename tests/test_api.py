@@ -88,7 +88,8 @@ def test_a_pipeline_exposes_its_stages(db):
         "quickstart_n6": len(db["quickstart_n6"].packings()), "quickstart_cs": len(db["quickstart_cs"].packings())}
     assert {"quickstart_cs", "quickstart_z"} <= set(qs.observables()["experiment"]) <= set(stages)
     assert len(qs.fits()) == 2 and set(qs.fits()["experiment"]) == {"quickstart_fit_n12", "quickstart_fit_n12_all"}
-    pid = int(db["quickstart_cs"].packings()["id"].iloc[0])
+    cs = db["quickstart_cs"].packings()
+    pid = int(cs[cs["n"] == 12]["id"].iloc[0])     # ids follow the order units finished in, not N
     assert qs.packing(pid).n == 12
 
 
