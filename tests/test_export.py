@@ -94,7 +94,7 @@ def test_storing_forces_leaves_the_packings_bit_for_bit(db):
 # -- JSON ---------------------------------------------------------------------------------
 def test_json_of_a_packing_has_named_contacts_forces_and_rattlers(db, capsys):
     url, store, _ = db
-    row = rows_of(store, "cs")[-1]
+    row = [r for r in rows_of(store, "cs") if r.mu == 0.1][-1]   # a frictional one, whatever order units ran in
     assert export(url, "cs", "--packing", str(row.id)) == 0
     doc = json.loads(capsys.readouterr().out)
     pos, d, box = np.array(doc["positions"]), np.array(doc["diameters"]), np.array(doc["box"])
