@@ -397,10 +397,17 @@ class ExperimentConfig(ConfigModel):
             raise FieldProblems(problems)
         return self
 
+    # top-level fields added after configs were stored whose default is what every
+    # earlier config meant: left out of the hash while at their default, so a stored
+    # run keeps its hash (and resumes); set to anything else, they count
+    hash_omits_default: ClassVar[frozenset[str]] = frozenset()
+
     def config_hash(self) -> str:
         # over the JSON form with non-finite values as the bare tokens: the hash a
         # config had before the JSON form spelled them as strings
-        text = json.dumps(json_restore(self.model_dump(mode="json")), sort_keys=True)
+        fields = type(self).model_fields
+        omit = {f for f in self.hash_omits_default if getattr(self, f) == fields[f].default}
+        text = json.dumps(json_restore(self.model_dump(mode="json", exclude=omit)), sort_keys=True)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 

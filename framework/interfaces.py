@@ -286,6 +286,7 @@ class EnumerationTask:
     seed: int
     count: int = 1
     parents: Sequence[Packing] = ()
+    d: int = 2      # disks (2) or spheres (3): the dimension of the scene
 
 
 class Enumerator(Plugin):

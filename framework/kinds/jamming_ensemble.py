@@ -19,7 +19,7 @@ from framework.config import (INF_OK, LIST_MAX, N_MAX, PER_UNIT_MAX, RUN_MEMORY,
                               ConfigModel, ExperimentConfig, FieldProblems, PluginRef, packing_row_bytes)
 from framework.experiments import ExperimentKind, Unit
 from framework.interfaces import EnumerationTask
-from framework.physics.packing import bidisperse_diameters, group_distinct, observe
+from framework.physics.packing import bidisperse_diameters, group_distinct, isostatic_contacts, observe
 from framework.plugins import default_registry
 from framework.store import Observable, PackingRow, decode_array, decode_dict, packing_row, parameters_key
 
@@ -44,8 +44,11 @@ class JammingEnsembleConfig(ExperimentConfig):
     finalize at ~(2 KB + 256 N bytes) each, within 4 GiB."""
 
     plugin_fields = {"contact_law": "contact_law", "minimizer": "minimizer", "enumerator": "enumerator"}
+    hash_omits_default = frozenset({"d"})
 
     kind: Literal["jamming_ensemble"]
+    d: Literal[2, 3] = Field(2, description="dimension of the scene: bidisperse disks in a square cell (2) or "
+                                            "spheres in a cubic cell (3)")
     n: list[int] = Field(min_length=1, max_length=LIST_MAX,
                          description=f"system sizes (even, 4 to {N_MAX}: a packing's distance-matrix spectrum "
                                      "takes ~56 N^2 bytes, 0.94 GB at the limit)")
@@ -181,7 +184,7 @@ class JammingEnsemble(ExperimentKind):
         minimizer = cfg.minimizer.create("minimizer", registry)
         enumerator = cfg.enumerator.create("enumerator", registry)
         task = EnumerationTask(n=n, diameters=bidisperse_diameters(n, cfg.diameter_ratio), law=law,
-                               minimizer=minimizer, seed=unit.seed, count=unit.payload["count"])
+                               minimizer=minimizer, seed=unit.seed, count=unit.payload["count"], d=cfg.d)
         results = []
         served = law.uses()
         for packing in enumerator.generate(task):
@@ -246,7 +249,8 @@ class JammingEnsemble(ExperimentKind):
         out["m_mean"] = add("m_mean", [r.saddle_order for r in ok])
         out["phi_mean"] = add("phi_mean", [r.phi for r in ok])
         out["rattler_fraction"] = add("rattler_fraction", [1 - r.n_prime / r.n for r in ok])
-        out["isostatic_fraction"] = add("isostatic_fraction", [r.n_contacts == 2 * r.n_prime - 1 for r in ok])
+        out["isostatic_fraction"] = add("isostatic_fraction",
+                                        [r.n_prime > 0 and r.n_contacts == isostatic_contacts(r.n_prime, cfg.d) for r in ok])
         out["in_window_fraction"] = add("in_window_fraction", [_in_window(r) for r in ok])
         out["sliding_fraction"] = add("sliding_fraction", [x for x in (_sliding(r) for r in ok) if x is not None])
         ms = np.array([r.saddle_order for r in ok], dtype=int)

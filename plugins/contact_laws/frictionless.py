@@ -228,11 +228,13 @@ class Frictionless(ContactLaw):
 
     # -- Python references (analysis, tests, storage) ---------------------
     def contact_forces(self, packing: Packing) -> dict:
-        """Per-contact normal forces f_n = (1 - r/s)/s (f_t = 0)."""
+        """Per-contact normal forces f_n = (1 - r/s)/s (f_t = 0: (k,) for disks,
+        (k, 3) for spheres)."""
         pairs, shifts, branch, dist = find_contacts(packing.positions, packing.diameters, packing.box)
         s = 0.5 * (packing.diameters[pairs[:, 0]] + packing.diameters[pairs[:, 1]])
         f_n = (1.0 - dist / s) / s
-        return {"pairs": pairs, "shifts": shifts, "f_n": f_n, "f_t": np.zeros_like(f_n),
+        f_t = np.zeros_like(f_n) if packing.d == 2 else np.zeros((len(f_n), 3))
+        return {"pairs": pairs, "shifts": shifts, "f_n": f_n, "f_t": f_t,
                 "sliding": np.zeros(len(f_n), dtype=bool), "distances": dist}
 
     def energy(self, packing: Packing) -> float:

@@ -49,7 +49,13 @@ REGROW = 8  # frictional laws: consecutive same-direction steps before dphi doub
 
 @njit(cache=True)
 def disk_fraction(diam, box):
-    """Packing fraction of disks of diameters ``diam`` in the cell ``box``."""
+    """Packing fraction of disks (``len(box) == 2``) or spheres (3) of
+    diameters ``diam`` in the cell ``box``."""
+    if box.shape[0] == 3:
+        vol = 0.0
+        for i in range(diam.shape[0]):
+            vol += np.pi * diam[i] * diam[i] * diam[i] / 6.0
+        return vol / (box[0] * box[1] * box[2])
     area = 0.0
     for i in range(diam.shape[0]):
         area += 0.25 * np.pi * diam[i] * diam[i]
@@ -75,13 +81,15 @@ def next_step(v, v_low, direction, dphi, dphi0, same, regrow):
 
 @njit(cache=True)
 def rescale(pos, box, phi, new_phi):
-    """Affine compression (new_phi > phi) or decompression of positions and box; returns new_phi."""
-    scale = np.sqrt(phi / new_phi)
-    box[0] *= scale
-    box[1] *= scale
+    """Affine compression (new_phi > phi) or decompression of positions and box
+    (lengths scale as (phi / new_phi)^(1/d)); returns new_phi."""
+    d = box.shape[0]
+    scale = np.sqrt(phi / new_phi) if d == 2 else np.cbrt(phi / new_phi)
+    for k in range(d):
+        box[k] *= scale
     for i in range(pos.shape[0]):
-        pos[i, 0] *= scale
-        pos[i, 1] *= scale
+        for k in range(d):
+            pos[i, k] *= scale
     return new_phi
 
 
@@ -211,9 +219,11 @@ class JammingParams(Params):
         return self
 
 
-def initial_state(n: int, diameters: np.ndarray, phi: float, rng: np.random.Generator):
-    box = box_for_fraction(diameters, phi)
-    pos = rng.random((n, 2)) * box
+def initial_state(n: int, diameters: np.ndarray, phi: float, rng: np.random.Generator, d: int = 2):
+    """Uniform random positions in the square (d = 2) or cubic (d = 3) cell
+    at packing fraction ``phi``."""
+    box = box_for_fraction(diameters, phi, d)
+    pos = rng.random((n, d)) * box
     return pos, box
 
 
@@ -230,15 +240,15 @@ class Jamming(Enumerator):
         Worked out once per task, not once per trial (about 25 us of an
         N = 6 trial's ~1 ms)."""
         law = task.law.uses()
-        relax, mp = task.minimizer.kernel(law)
-        fk, lp = law.force_kernel(task.n, box_for_fraction(task.diameters, 0.95), task.diameters)
+        relax, mp = task.minimizer.kernel(law) if task.d == 2 else task.minimizer.kernel(law, dim=task.d)
+        fk, lp = law.force_kernel(task.n, box_for_fraction(task.diameters, 0.95, task.d), task.diameters)
         run = bind(jam_frictional if law.needs_rotation else jam_floor, relax, fk)
         return law, run, mp, lp, float(getattr(law.params, "mu", 0.0))
 
     def jam_one(self, task: EnumerationTask, rng: np.random.Generator, kernels: tuple | None = None) -> Packing:
         p = self.params
         law, run, mp, lp, mu = kernels or self.kernels(task)
-        pos, box = initial_state(task.n, task.diameters, p.phi_start, rng)
+        pos, box = initial_state(task.n, task.diameters, p.phi_start, rng, task.d)
         meta = {"window": [p.v_low, p.v_high]}
         if not law.needs_rotation:
             status, e, cycles, steps = run(pos, task.diameters, box, lp, mp, p.v_low, p.v_high, p.dphi,
@@ -246,13 +256,17 @@ class Jamming(Enumerator):
                                            p.v_low if p.compress_floor is None else p.compress_floor)
             packing = Packing(wrap(pos, box), task.diameters, box, energy=float(e), mu=mu, meta=meta)
         else:
-            theta = np.zeros(task.n)
-            state = law.new_state(task.n)
+            # 2D: the disks' angles; 3D: the integrated rotation vector sum(omega dt),
+            # which is not an orientation and is not stored (a sphere's orientation
+            # enters no force; docs/dimension.md)
+            theta = np.zeros(task.n) if task.d == 2 else np.zeros((task.n, 3))
+            state = law.new_state(task.n, dim=task.d)
             status, e, cycles, steps = run(pos, theta, task.diameters, box, lp, state, mp, p.v_low, p.v_high,
                                            p.dphi, p.dphi_min, p.max_cycles,
                                            p.v_low if p.compress_floor is None else p.compress_floor)
-            packing = Packing(wrap(pos, box), task.diameters, box, energy=float(e), mu=mu, angles=theta,
-                              history=law.history_of(state, pos, box), meta=meta)
+            packing = Packing(wrap(pos, box), task.diameters, box, energy=float(e), mu=mu,
+                              angles=theta if task.d == 2 else None, history=law.history_of(state, pos, box),
+                              meta=meta)
             packing = packing.with_(contact_forces=law.contact_forces(packing))
         meta.update(status=STATUS[status], cycles=int(cycles), minimizer_steps=int(steps))
         return packing.with_(pressure=law.pressure(packing))
