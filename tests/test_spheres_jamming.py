@@ -31,6 +31,7 @@ from plugins.contact_laws.cundall_strack import CundallStrack
 from plugins.contact_laws.frictionless import Frictionless
 from plugins.enumerators.jamming import Jamming
 from plugins.minimizers.fire import Fire
+from test_cundall_strack_3d import net_force_torque   # force and torque / radius per sphere, from stored forces
 
 N = 16
 PARAMS = {"phi_start": 0.45}      # below random loose packing of frictional spheres (~0.55)
@@ -40,25 +41,6 @@ def spheres(law, count=3, seed=2):
     task = EnumerationTask(n=N, diameters=bidisperse_diameters(N), law=law, minimizer=Fire(), seed=seed,
                            count=count, d=3)
     return list(Jamming(PARAMS).generate(task))
-
-
-def net_force_torque(p, cf):
-    """Net force (3) and torque / radius (3) on every sphere from stored contact
-    forces: f = f_n n + f_t on j, -f on i, applied at the middle of the overlap."""
-    pos, d, box = p.positions, p.diameters, p.box
-    i, j = cf["pairs"][:, 0], cf["pairs"][:, 1]
-    dr = pos[j] - pos[i]
-    r = dr - box * np.round(dr / box) + cf["shifts"] * box
-    n = r / cf["distances"][:, None]
-    f = cf["f_n"][:, None] * n + cf["f_t"]
-    delta = 0.5 * (d[i] + d[j]) - cf["distances"]
-    out = np.zeros((p.n, 6))
-    np.add.at(out[:, :3], j, f)
-    np.add.at(out[:, :3], i, -f)
-    np.add.at(out[:, 3:], i, -(0.5 * (d[i] - delta))[:, None] * np.cross(n, cf["f_t"]))
-    np.add.at(out[:, 3:], j, -(0.5 * (d[j] - delta))[:, None] * np.cross(n, cf["f_t"]))
-    out[:, 3:] /= 0.5 * d[:, None]
-    return out
 
 
 def test_frictionless_spheres_are_isostatic_and_balanced():
