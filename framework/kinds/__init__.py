@@ -5,6 +5,7 @@ from framework.plugins import hookimpl
 
 @hookimpl
 def families_experiment_kinds():
+    from framework.kinds.crossover import CrossoverKind
     from framework.kinds.jamming_ensemble import JammingEnsemble
     from framework.kinds.pipeline import Pipeline
     from framework.kinds.probability import ProbabilityFit, ZPrediction
@@ -12,4 +13,5 @@ def families_experiment_kinds():
     from framework.kinds.stability import Stability
     from framework.kinds.tradeoff import Tradeoff
 
-    return [JammingEnsemble(), Stability(), ProbabilityFit(), ZPrediction(), Pipeline(), Tradeoff(), SpringNetworkKind()]
+    return [JammingEnsemble(), Stability(), ProbabilityFit(), ZPrediction(), Pipeline(), Tradeoff(), SpringNetworkKind(),
+            CrossoverKind()]
