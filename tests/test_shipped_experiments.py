@@ -36,6 +36,7 @@ ROWS = {
     "spring_network": [(BranchRow, 1), (BranchPointRow, 1), (PackingRow, 1), (MuMinRow, 1), (VolumeRow, 1),
                        (Observable, 1)],
     "tradeoff": [(BenchmarkRow, 1)],
+    "crossover": [(Observable, 1)],
     "pipeline": [],
 }
 

@@ -54,8 +54,9 @@ gamma = 0.3: the dynamic state holds V/N >= 1e-6 with K < 0.1 V for 10 time
 units 0.02 to 0.07 in phi below the onset its quench reaches, at rates 1e-3
 and 1e-4; its quench unjams it.  A jammed packing is one that stays jammed
 at rest, which is what the probe asks.  The overshoot past the dynamic
-onset is at most ``probe_dphi``, so the first step of the final search
-``dphi`` defaults to the same 1e-3 as the quasi-static protocol.
+onset is at most max(``probe_dphi``, ``rate`` dt) (a probe after every
+step once rate dt >= probe_dphi), so the first step of the final search
+``dphi`` keeps the quasi-static protocol's 1e-3.
 
 As ``rate`` -> 0 at fixed ``damping`` the dynamics stays near rest, and the
 packings approach those of the quasi-static protocol
@@ -122,7 +123,8 @@ class CompressionRateParams(JammingParams):
     dt: float = Field(0.1, gt=0.0, le=0.5, description="time step in sqrt(m / k_n) (velocity Verlet, "
                       "stable for omega dt < 2; contact modes omega <~ 3.5, as for damped_md)")
     probe_dphi: float = Field(1e-3, gt=0.0, le=0.1, description="compression between two jamming probes "
-                              "(quench of a copy); the largest overshoot past the dynamic onset")
+                              "(quench of a copy), at least one time step; the largest overshoot past the dynamic "
+                              "onset is max(probe_dphi, rate dt)")
     phi_max: float = Field(0.95, gt=0.0, lt=1.0, description="a trial whose dynamics reaches this phi "
                            "unjammed ends as phi_max_reached (not jammed)")
 
