@@ -104,12 +104,17 @@ def scene_dimension(task: EnumerationTask) -> int:
     return int(getattr(task, "dim", 2))
 
 
+def cell_for_fraction(diameters: np.ndarray, phi: float, dim: int) -> np.ndarray:
+    """Sides of the cubic periodic cell in which balls of ``diameters`` fill ``phi``."""
+    unit = math.pi ** (dim / 2) / math.gamma(dim / 2 + 1)
+    side = (unit * np.sum((0.5 * np.asarray(diameters)) ** dim) / phi) ** (1.0 / dim)
+    return np.full(dim, side, dtype=np.float64)
+
+
 def initial_state(n: int, diameters: np.ndarray, phi: float, dim: int, rng: np.random.Generator):
     """Uniform random positions in the cubic periodic cell of volume
     fraction ``phi`` (in 2D the same draws as ``jamming``'s)."""
-    unit = math.pi ** (dim / 2) / math.gamma(dim / 2 + 1)
-    side = (unit * np.sum((0.5 * np.asarray(diameters)) ** dim) / phi) ** (1.0 / dim)
-    box = np.full(dim, side, dtype=np.float64)
+    box = cell_for_fraction(diameters, phi, dim)
     return rng.random((n, dim)) * box, box
 
 
@@ -162,8 +167,8 @@ class CompressionRate(Jamming):
         dim = scene_dimension(task)
         law = task.law.uses()
         relax, mp = task.minimizer.kernel(law)
-        _, box = initial_state(task.n, task.diameters, 0.95, dim, np.random.default_rng(0))
-        fk, lp = law.force_kernel(task.n, box, task.diameters)
+        # the law chooses its pair search for the densest cell a trial can reach, as jamming does
+        fk, lp = law.force_kernel(task.n, cell_for_fraction(task.diameters, 0.95, dim), task.diameters)
         rot = law.needs_rotation
         bound = (bind(dynamics_rot if rot else dynamics, fk), bind(relax, fk),
                  bind(jam_frictional if rot else jam_floor, relax, fk))
