@@ -9,14 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import checkout_entry_points
-
 # entry points of plugins being developed elsewhere may be missing in a
 # checkout; the registry reports them, the tests need not see the warning
 warnings.filterwarnings("ignore", message="families plugin entry point", category=RuntimeWarning)
-# and the entry points this checkout declares may be missing from an environment
-# installed from another one (tests/checkout_entry_points.py)
-checkout_entry_points.ensure()
 
 
 def run_doc_examples(page: str) -> None:

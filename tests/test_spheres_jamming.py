@@ -116,3 +116,16 @@ def test_the_dimension_is_two_or_three_and_leaves_2d_hashes_alone(write_yaml):
     assert two.config_hash() == hashlib.sha256(old.encode()).hexdigest()[:16]
     with pytest.raises(ConfigError, match=r"\bd\b"):
         load(write_yaml(base + "d: 4\n", "d.yaml"))
+
+
+def test_finite_rate_compression_of_spheres_ends_jammed_coulomb_and_balanced():
+    from plugins.enumerators.protocols import CompressionRate
+
+    law = CundallStrack({"mu": 0.1})
+    task = EnumerationTask(n=N, diameters=bidisperse_diameters(N), law=law, minimizer=Fire(), seed=3, count=2, d=3)
+    for p in CompressionRate({"phi_start": 0.45, "rate": 1e-2}).generate(task):
+        assert p.d == 3 and p.meta["status"] == "jammed" and 1e-16 < p.energy / p.n < 2e-16
+        cf = p.contact_forces
+        assert np.all(np.linalg.norm(cf["f_t"], axis=1) <= 0.1 * cf["f_n"] * (1 + 1e-12) + 1e-14)
+        net = ContactNetwork.from_packing(p, law.min_contacts_in(3))
+        assert np.abs(net_force_torque(p, cf)[net.alive]).max() <= 1.0001e-5 * math.sqrt(2 * p.energy / p.n) + 1e-15

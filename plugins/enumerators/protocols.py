@@ -98,10 +98,8 @@ PHI_MAX_REACHED, START_NOT_RELAXED, CAPACITY_EXCEEDED = "phi_max_reached", "star
 
 
 def scene_dimension(task: EnumerationTask) -> int:
-    """d of the task's scene.  An :class:`EnumerationTask` carries no
-    dimension yet (2D only); this is the one place to read it from once the
-    3D work adds it."""
-    return int(getattr(task, "dim", 2))
+    """d of the task's scene (:attr:`EnumerationTask.d`: disks 2, spheres 3)."""
+    return int(task.d)
 
 
 def cell_for_fraction(diameters: np.ndarray, phi: float, dim: int) -> np.ndarray:
@@ -166,7 +164,7 @@ class CompressionRate(Jamming):
         dynamics, relaxation and final search."""
         dim = scene_dimension(task)
         law = task.law.uses()
-        relax, mp = task.minimizer.kernel(law)
+        relax, mp = task.minimizer.kernel(law) if dim == 2 else task.minimizer.kernel(law, dim=dim)
         # the law chooses its pair search for the densest cell a trial can reach, as jamming does
         fk, lp = law.force_kernel(task.n, cell_for_fraction(task.diameters, 0.95, dim), task.diameters)
         rot = law.needs_rotation
@@ -185,7 +183,7 @@ class CompressionRate(Jamming):
         theta = (np.zeros(n) if r == 1 else np.zeros((n, r))) if rot else np.zeros((n, 0))
         omega, torque = np.zeros_like(theta), np.zeros_like(theta)
         inertia = moment_of_inertia(diam, dim) if rot else np.ones(n)
-        state = law.new_state(n) if rot else None
+        state = law.new_state(n, dim=dim) if rot else None
         forces = np.zeros_like(pos)
         meta = {"window": [p.v_low, p.v_high], "protocol": self.name}
         counts = {"dynamic_steps": 0, "probes": 0, "minimizer_steps": 0}
@@ -199,8 +197,9 @@ class CompressionRate(Jamming):
             meta.setdefault("phi_stop", float(volume_fraction(diam, box)))
             meta.update(status=status, **counts, **extra)
             if rot:
-                packing = Packing(wrap(x, box), diam, box, energy=float(energy), mu=mu, angles=th,
-                                  history=law.history_of(st, x, box), meta=meta)
+                # spheres: th is the integrated rotation vector, not an orientation (jamming.py)
+                packing = Packing(wrap(x, box), diam, box, energy=float(energy), mu=mu,
+                                  angles=th if dim == 2 else None, history=law.history_of(st, x, box), meta=meta)
                 packing = packing.with_(contact_forces=law.contact_forces(packing))
             else:
                 packing = Packing(wrap(x, box), diam, box, energy=float(energy), mu=mu, meta=meta)
