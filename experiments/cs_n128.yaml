@@ -16,5 +16,7 @@ contact_law:
 minimizer: fire
 enumerator:
   name: jamming
-  params: {phi_start: 0.6, dphi: 0.001}
+  # compress_floor: relaxations before the first decompression stop at V/N < 1e-7 (issue 15;
+  # the old and new protocols compared in docs/performance.md)
+  params: {phi_start: 0.6, dphi: 0.001, compress_floor: 1.0e-7}
 store_contact_forces: true
