@@ -251,3 +251,31 @@ def test_ensemble_units_are_handed_out_largest_n_and_mu_first_without_changing_s
         (12, 1.0), (12, 0.1), (12, 0.01), (6, 1.0), (6, 0.1), (6, 0.01)]
     seeds = {u.key: u.seed for u in units}
     assert all(seeds[u.key] == u.seed for u in order)     # a unit's seed follows its key, not its turn
+
+
+def test_the_ensemble_counts_a_frictional_packing_with_the_frictional_rattler_threshold(db_url, write_yaml,
+                                                                                          monkeypatch):
+    # a packing with a disk of exactly two contacts (tests/test_packing.py), handed to the
+    # kind as if the enumerator had made it: at mu > 0 that disk is part of the backbone
+    from plugins.enumerators.jamming import Jamming
+    from test_packing import _square_with_rattlers
+
+    def generate(self, task):
+        yield _square_with_rattlers().with_(mu=task.law.params.mu if task.law.params.mu else 0.0,
+                                            energy=1.5e-16 * task.n, meta={"status": "jammed"})
+
+    monkeypatch.setattr(Jamming, "generate", generate)
+    cfg = load(write_yaml("""
+        name: two_contacts
+        kind: jamming_ensemble
+        n: 6
+        mu: [0.0, 0.5]
+        trials: 1
+        contact_law: cundall_strack
+        store_contact_forces: false
+        """))
+    store = Store(db_url)
+    exp = run_experiment(cfg, store, progress=False)
+    rows = {r.mu: r for r in store.packings(exp.id)}
+    assert (rows[0.5].n_prime, rows[0.5].n_contacts, rows[0.5].saddle_order) == (5, 8, 1)   # threshold 2
+    assert (rows[0.0].n_prime, rows[0.0].n_contacts, rows[0.0].saddle_order) == (4, 6, 1)   # mu = 0: threshold 3

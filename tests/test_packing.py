@@ -120,3 +120,34 @@ def test_observe_uses_backbone_only(rng):
     net, obs = observe(Packing(pos, diam, box), 3)
     assert obs.n_prime == net.n_prime
     assert obs.spectrum.shape == (obs.n_prime,)
+
+
+def _square_with_rattlers():
+    """K4 of unit disks (corners of a 0.5 square: every pair overlaps), disk 4
+    overlapping exactly disks 0 and 1, disk 5 touching nothing, in a cell
+    too large for images: by hand, the frictionless backbone is the K4 (disk 4
+    has 2 < 3 contacts), the frictional one adds disk 4 (2 >= 2)."""
+    pos = np.array([[0.0, 0.0], [0.5, 0.0], [0.0, 0.5], [0.5, 0.5], [0.25, -0.8], [5.0, 5.0]]) + 2.0
+    return Packing(pos, np.ones(6), np.array([10.0, 10.0]))
+
+
+def test_isostatic_count_and_m_by_hand_with_rattlers():
+    p = _square_with_rattlers()
+    net, obs = observe(p, 3)                 # frictionless: N' = 4, N_c = 6, N_c^0 = 2 N' - 1 = 7
+    assert (net.n_prime, net.n_contacts, net.isostatic_contacts, net.saddle_order) == (4, 6, 7, 1)
+    assert net.z == pytest.approx(3.0) and obs.spectrum.shape == (4,)
+    net, obs = observe(p, 2)                 # frictional: N' = 5, N_c = 8, N_c^0 = 9 (not 2N - 1 = 11)
+    assert (net.n_prime, net.n_contacts, net.isostatic_contacts, net.saddle_order) == (5, 8, 9, 1)
+    assert net.z == pytest.approx(16 / 5)
+
+
+def test_q2_ignores_where_a_rattler_sits():
+    p = _square_with_rattlers()
+    _, obs = observe(p, 3)
+    moved = p.positions.copy()
+    moved[5] = [8.0, 3.0]                    # the isolated disk elsewhere, still touching nothing
+    _, obs_moved = observe(p.with_(positions=moved), 3)
+    assert obs_moved.q2 == obs.q2            # the backbone's distances only, bit for bit
+    np.testing.assert_array_equal(obs_moved.spectrum, obs.spectrum)
+    # over all disks it would not be: the rattler's distances enter
+    assert q2_invariant(distance_matrix(moved, p.box)) != q2_invariant(distance_matrix(p.positions, p.box))
