@@ -233,7 +233,7 @@ class Frictionless(ContactLaw):
         pairs, shifts, branch, dist = find_contacts(packing.positions, packing.diameters, packing.box)
         s = 0.5 * (packing.diameters[pairs[:, 0]] + packing.diameters[pairs[:, 1]])
         f_n = (1.0 - dist / s) / s
-        f_t = np.zeros_like(f_n) if packing.d == 2 else np.zeros((len(f_n), 3))
+        f_t = np.zeros_like(f_n) if len(packing.box) == 2 else np.zeros((len(f_n), 3))
         return {"pairs": pairs, "shifts": shifts, "f_n": f_n, "f_t": f_t,
                 "sliding": np.zeros(len(f_n), dtype=bool), "distances": dist}
 
