@@ -69,6 +69,12 @@ def reduce_config(cfg: dict, base_dir: Path = EXPERIMENTS) -> dict:
             mus = cfg["mu"] if isinstance(cfg["mu"], list) else [cfg["mu"]]
             wanted = _selected_mu(cfg["name"])
             cfg["mu"] = [m for k, m in enumerate(mus) if k == 0 or m in wanted]
+        if cfg.get("d") == 3:
+            # spheres: a packing costs up to ~15 s at N = 32 and large mu; one trial at the
+            # ends and the middle of the grid (a crossover stage still finds both limits)
+            cap = 1
+            mus = cfg["mu"] if isinstance(cfg["mu"], list) else [cfg["mu"]]
+            cfg["mu"] = sorted({mus[0], mus[len(mus) // 2], mus[-1]})
         trials = min(cfg["trials"], cap)
         cfg["trials"] = trials
         cfg["trials_per_unit"] = min(cfg.get("trials_per_unit", 50), trials, 25)
