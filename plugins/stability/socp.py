@@ -1,10 +1,36 @@
 """StabilityEstimator ``socp``: mu_min with second-order friction cones
-(cvxpy + clarabel, the optional extra ``socp``), so spheres can follow.
+(cvxpy + clarabel, the optional extra ``socp``), for disks and spheres.
 
 Same problem as :mod:`plugins.stability.lp`: balance ``A f = 0``
 (:mod:`framework.physics.balance`), ``f_n >= 0``, and the smallest mu with
-``||f_t|| <= mu f_n`` at every contact (in 2D ``||f_t|| = |f_t|``); the
-certificate is returned with ``sum f_n = 1``.
+``||f_t|| <= mu f_n`` at every contact; the certificate is returned with
+``sum f_n = 1``.  In 2D ``||f_t|| = |f_t|`` (two half-planes).  In 3D f_t
+is the pair ``(f_1, f_2)`` of components in the contact's tangent basis
+(:func:`framework.physics.balance.tangent_basis`, orthonormal, so its
+Euclidean norm is that of the lab-frame tangential force) and the Coulomb
+cone ``sqrt(f_1^2 + f_2^2) <= mu f_n`` is a true second-order cone: the
+same programs below are then exact for spheres, not an approximation of
+their cone (cvxpy ``SOC`` constraints, one 3-dimensional cone per contact).
+Everything else (decision, checks, repair, centering) is the same in both
+dimensions, with ``|.|`` read as the Euclidean norm of the d - 1 components,
+except where clarabel's accuracy in 3D asked for more (measured on random
+32-sphere networks, see :func:`_decision_program`):
+
+* mu_min = inf is proven by one LP first (:func:`_some_balance`: no
+  balancing forces with f_n >= 0 at all, tangential forces free), not by a
+  clarabel decision at mu_max;
+* above ``ANGLE_FORM_ABOVE`` = 100 the program is written in the angle
+  (``f_n = cos(phi) a``, ``f_t = sin(phi) b``), below it in the forces;
+* a solve's violations are measured relative to its largest f_n (in 2D the
+  program's bound f_n <= 1 makes the absolute test the same thing);
+* when the decision at mu_max is inaccurate (rejected) or fails, it is
+  retried at mu_max / 100, / 10^4, ... down to 1 (stable there is stable at
+  mu_max; ``info["mu_top"]`` is the friction that decided it); unstable at
+  such a lower mu decides nothing above it and the status is "failed".
+
+In both dimensions a certificate whose checked residual exceeds
+``CERTIFICATE_RESIDUAL`` = 1e-10 of max f_n is "failed", never "optimal"
+(the repair leaves ~1e-15).
 
 Decision problem.  At fixed mu the conic program::
 
@@ -89,10 +115,112 @@ def _clarabel(cp, problem, tol: float) -> bool:
     return True
 
 
+def _tangential_variable(cp, k: int, d: int):
+    """The tangential unknowns: ``f_t`` (k,) in 2D, ``[f_1 ; f_2]`` (2, k) in 3D."""
+    return cp.Variable(k) if d == 2 else cp.Variable((2, k))
+
+
+def _stack(cp, fn, ft, d: int):
+    """The balance vector ``[f_n | f_t]`` (2D) or ``[f_n | f_1 | f_2]`` (3D)."""
+    return cp.hstack([fn, ft]) if d == 2 else cp.hstack([fn, ft[0], ft[1]])
+
+
+def _coulomb(cp, ft, bound, d: int):
+    """``|f_t| <= bound`` per contact: two half-planes in 2D (as before 3D existed,
+    so 2D programs are unchanged), the second-order cone
+    ``||(f_1, f_2)||_2 <= bound`` in 3D (columns of the (2, k) variable)."""
+    return cp.abs(ft) <= bound if d == 2 else cp.SOC(bound, ft, axis=0)
+
+
+def _decision_program(cp, prob, form: str = "force"):
+    """The bounded program ``V(mu)`` of the module docstring:
+    ``(problem, set_mu, forces)``, where ``set_mu(mu)`` sets the friction and
+    ``forces()`` returns the solution's ``(f_n, [f_t...])`` (``(None, None)``
+    without one).
+
+    ``form = "force"``: the variables are the forces, with
+    ``|f_t| <= mu f_n`` (``||(f_1, f_2)|| <= mu f_n`` in 3D; in 2D the
+    program as it was before 3D existed).  ``form = "angle"`` (3D): written
+    in phi = atan(mu) with ``f_n = cos(phi) a``, ``(f_1, f_2) = sin(phi) b``,
+    ``||b|| <= a <= 1`` (V = max sum a), every variable bounded by 1 and
+    every coefficient in [0, 1].  The two are the same program
+    (a = f_n / cos phi).  Measured on random 32-sphere networks: the force
+    form fails in clarabel (SolverError) at mu = 1e4 and 1e6, which the
+    angle form solves; near mu_min ~ 8 the angle form's answers are
+    "optimal_inaccurate" with balance residuals ~3e-7 of max f_n where the
+    force form's are optimal to 1e-10.  Hence the estimator uses the force
+    form up to :data:`ANGLE_FORM_ABOVE` and the angle form above it."""
+    k, d = prob.k, prob.d
+    if form == "force":
+        fn, ft = cp.Variable(k), _tangential_variable(cp, k, d)
+        mu = cp.Parameter(nonneg=True)
+        problem = cp.Problem(cp.Maximize(cp.sum(fn)),
+                             [prob.matrix @ _stack(cp, fn, ft, d) == 0, fn >= 0, fn <= 1,
+                              _coulomb(cp, ft, mu * fn, d)])
+
+        def set_mu(value):
+            mu.value = value
+
+        def forces():
+            return (None, None) if fn.value is None else (fn.value, np.asarray(ft.value).ravel())
+
+        return problem, set_mu, forces
+    a, b = cp.Variable(k), cp.Variable((2, k))
+    cos, sin = cp.Parameter(nonneg=True), cp.Parameter(nonneg=True)
+    an, at = prob.matrix[:, :k], prob.matrix[:, k:]
+    problem = cp.Problem(cp.Maximize(cp.sum(a)),
+                         [cos * (an @ a) + sin * (at @ cp.hstack([b[0], b[1]])) == 0, a <= 1,
+                          cp.SOC(a, b, axis=0)])
+    angle = [0.0]
+
+    def set_mu(value):
+        angle[0] = math.atan(value)
+        cos.value, sin.value = math.cos(angle[0]), math.sin(angle[0])
+
+    def forces():
+        if a.value is None:
+            return None, None
+        return math.cos(angle[0]) * a.value, math.sin(angle[0]) * np.asarray(b.value).ravel()
+
+    return problem, set_mu, forces
+
+
+#: 3D: the decision at mu above this uses the angle form of :func:`_decision_program`
+ANGLE_FORM_ABOVE = 100.0
+
+
+def _some_balance(prob, tol: float = 1e-10) -> bool:
+    """Whether balancing forces with ``f_n >= 0`` and ``sum f_n = k`` exist,
+    tangential forces free (the mu = inf relaxation; one HiGHS LP, feasibility
+    tolerance ``tol`` on forces of mean 1): False proves mu_min = inf."""
+    import scipy.sparse as sp
+    from scipy.optimize import linprog
+
+    k, n = prob.k, prob.n_unknowns
+    a_eq = sp.vstack([prob.matrix, sp.csr_matrix((np.ones(k), (np.zeros(k), np.arange(k))), shape=(1, n))])
+    b_eq = np.zeros(a_eq.shape[0])
+    b_eq[-1] = float(k)
+    res = linprog(np.zeros(n), A_eq=a_eq.tocsc(), b_eq=b_eq, bounds=[(0.0, None)] * k + [(None, None)] * (n - k),
+                  method="highs", options=dict(primal_feasibility_tolerance=tol, dual_feasibility_tolerance=tol))
+    return res.status != 2
+
+
+def _components(f: np.ndarray, k: int, d: int) -> np.ndarray:
+    """Tangential part of a backbone vector for :func:`friction_ratio`: (k,) in
+    2D, the (k, 2) basis components in 3D (their norm is |f_t|)."""
+    return f[k:] if d == 2 else f[k:].reshape(2, k).T
+
+
+def _magnitude(y: np.ndarray, k: int, d: int) -> np.ndarray:
+    """|f_t| per contact from the tangential unknowns ``y`` ([f_t] or [f_1 | f_2])."""
+    return np.abs(y) if d == 2 else np.hypot(y[:k], y[k:])
+
+
 class SOCPEstimator(StabilityEstimator):
     """mu_min by bisection over bounded second-order-cone programs (module docstring)."""
 
     name = "socp"
+    dimensions = (2, 3)
 
     class Params(Params):
         rtol: float = Field(1e-8, ge=1e-12, le=0.1, description="relative bisection tolerance on mu_min")
@@ -110,18 +238,19 @@ class SOCPEstimator(StabilityEstimator):
                                   description="repair: contacts below this fraction of the largest f_n "
                                               "are unloaded")
 
+    #: largest balance residual (relative to max f_n) of a certificate called optimal
+    CERTIFICATE_RESIDUAL = 1e-10
+
     def mu_min(self, network: ContactNetwork) -> MuMinResult:
         self.require_dimension(network)
         cp = _import_cvxpy()
         t0 = time.perf_counter()
         p = self.params
         prob = balance_problem(network, frictional=True)
-        k = prob.k
-        fn, ft = cp.Variable(k), cp.Variable(k)
-        mu = cp.Parameter(nonneg=True)
-        problem = cp.Problem(cp.Maximize(cp.sum(fn)),
-                             [prob.matrix @ cp.hstack([fn, ft]) == 0, fn >= 0, fn <= 1,
-                              cp.abs(ft) <= mu * fn])
+        k, d = prob.k, prob.d
+        programs = {"force": _decision_program(cp, prob, "force")}
+        if d == 3:
+            programs["angle"] = _decision_program(cp, prob, "angle")
         counts = {"solves": 0, "solver_failures": 0, "rejected_inaccurate": 0}
 
         def decide(value):
@@ -129,21 +258,27 @@ class SOCPEstimator(StabilityEstimator):
             "stable", "unstable" (V < 1/2 in an optimal solve), "rejected" (the forces
             violate the constraints beyond accept_tolerance) or "failed"."""
             counts["solves"] += 1
-            mu.value = value
+            problem, set_mu, forces = programs["angle" if d == 3 and value > ANGLE_FORM_ABOVE else "force"]
+            set_mu(value)
             if not _clarabel(cp, problem, p.solver_tolerance):
                 counts["solver_failures"] += 1
                 return None, "failed"
-            if problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or fn.value is None:
+            x, y = forces()                   # y: [f_t] (2D), [f_1 | f_2] (3D)
+            if problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or x is None:
                 counts["solver_failures"] += 1
                 return None, "failed"
             if not problem.value >= 0.5:
                 return None, "unstable" if problem.status == cp.OPTIMAL else "rejected"
-            x, y = fn.value, ft.value
             # the cone violation measured perpendicular to the cone's edge, so that it
             # stays a force whatever mu (|f_t| - mu f_n grows like mu at large mu)
-            viol = max(float(np.max(np.abs(y) - value * x)) / math.hypot(1.0, value), float(-np.min(x)),
-                       float(np.max(np.abs(prob.matrix @ np.concatenate([x, y])))))
-            if viol > p.accept_tolerance * max(1.0, float(np.max(x))):
+            viol = max(float(np.max(_magnitude(y, k, d) - value * x)) / math.hypot(1.0, value),
+                       float(-np.min(x)), float(np.max(np.abs(prob.matrix @ np.concatenate([x, y])))))
+            # relative to the largest f_n, the scale of the certificate's residual: in 2D
+            # f_n <= 1 is the bound of the program; in 3D f_n = cos(phi) a is far below
+            # 1 at large mu, and an absolute test passed forces (mu = 1e6, no self-stress
+            # at all) whose residual was 7e-9 against f_n = 1e-6
+            scale = max(1.0, float(np.max(x))) if d == 2 else float(np.max(x))
+            if viol > p.accept_tolerance * scale:
                 counts["rejected_inaccurate"] += 1
                 return None, "rejected"
             if value == 0.0:
@@ -157,10 +292,29 @@ class SOCPEstimator(StabilityEstimator):
             return decide(value)[0]
 
         def ratio(f):
-            return friction_ratio(f[:k], f[k:])
+            return friction_ratio(f[:k], _components(f, k, d))
 
         n_all = len(network.pairs)
+        if d == 3 and not _some_balance(prob):
+            # the necessary condition of any finite mu, decided by an LP (HiGHS) rather than
+            # by clarabel at mu_max, where 3D answers are inaccurate (see below)
+            return self.result(math.inf, np.zeros(n_all), np.zeros((n_all, 3)), "infeasible",
+                               time.perf_counter() - t0, math.nan,
+                               {**counts, "reason": "no balancing forces with f_n >= 0, sum f_n > 0 (LP)"})
         f_best, outcome = decide(p.mu_max)
+        top = p.mu_max
+        while d == 3 and f_best is None and outcome in ("rejected", "failed") and top > 1.0:
+            # 3D: near mu_max = 1e6 clarabel's answers can be inaccurate (balance residual
+            # 3e-7 at 1e6, 2e-6 at 1e5 on a random 32-sphere network, rejected by
+            # accept_tolerance) where 1e4 is exact; stable at a smaller mu is stable at
+            # mu_max (V is non-decreasing), so step down by 100 until a solve is decided.
+            # "unstable" there decides nothing about (top, mu_max]: that stays "failed".
+            top = max(top / 100.0, 1.0)
+            f_best, outcome = decide(top)
+            if f_best is None and outcome == "unstable":
+                outcome = f"undecided above mu = {top:g}, unstable at it"
+        if d == 3:
+            counts["mu_top"] = top
         if f_best is None:
             status = "infeasible" if outcome == "unstable" else "failed"
             reason = (f"no balancing forces with mu <= {p.mu_max}" if outcome == "unstable" else
@@ -196,7 +350,9 @@ class SOCPEstimator(StabilityEstimator):
         total = float(np.sum(fnf))
         fnf, ftf = fnf / total, ftf / total
         cert = check_certificate(network, fnf, ftf)
-        status = "optimal" if math.isfinite(cert.max_ratio) and cert.min_fn >= 0.0 else "failed"
+        # a certificate proves stability only when it balances (the repair leaves ~1e-15)
+        status = "optimal" if (math.isfinite(cert.max_ratio) and cert.min_fn >= 0.0
+                               and cert.residual <= self.CERTIFICATE_RESIDUAL) else "failed"
         return self.result(cert.max_ratio if status == "optimal" else math.inf, fnf, ftf, status,
                            time.perf_counter() - t0, cert.residual, {**counts, "mu_lower": lo})
 
@@ -217,7 +373,7 @@ class SOCPEstimator(StabilityEstimator):
         number of max-t programs)``; the stable solves at mu_c count in
         ``info["solves"]``.
         """
-        p, k = self.params, prob.k
+        p, k, d = self.params, prob.k, prob.d
         n, f_best, r_best = 0, None, best
         for rel in (1e-8, 1e-7, 1e-6, 1e-5):
             mu_c = lo * (1.0 + rel) + p.atol
@@ -228,10 +384,10 @@ class SOCPEstimator(StabilityEstimator):
                 continue
             for cut in (p.zero_force, 1e-6, 1e-4):
                 keep = np.flatnonzero(f[:k] > cut * float(np.max(f[:k])))
-                fn, ft, t = cp.Variable(keep.size), cp.Variable(keep.size), cp.Variable()
-                sub = prob.matrix[:, np.concatenate([keep, k + keep])]
-                problem = cp.Problem(cp.Maximize(t), [sub @ cp.hstack([fn, ft]) == 0, cp.sum(fn) == keep.size,
-                                                      fn >= 0, t <= 1, cp.abs(ft) + t <= mu_c * fn])
+                fn, ft, t = cp.Variable(keep.size), _tangential_variable(cp, keep.size, d), cp.Variable()
+                sub = prob.matrix[:, np.concatenate([c * k + keep for c in range(d)])]
+                problem = cp.Problem(cp.Maximize(t), [sub @ _stack(cp, fn, ft, d) == 0, cp.sum(fn) == keep.size,
+                                                      fn >= 0, t <= 1, _coulomb(cp, ft, mu_c * fn - t, d)])
                 n += 1
                 if not _clarabel(cp, problem, p.solver_tolerance):
                     continue
@@ -239,10 +395,12 @@ class SOCPEstimator(StabilityEstimator):
                         or not t.value > 0.0:
                     continue
                 # judged by the repaired forces alone (an exact certificate whatever the status)
-                g = np.zeros(2 * k)
-                g[keep], g[k + keep] = fn.value, ft.value
+                g = np.zeros(d * k)
+                g[keep] = fn.value
+                for c, comp in enumerate(np.asarray(ft.value).reshape(d - 1, keep.size)):
+                    g[(1 + c) * k + keep] = comp
                 g = repair_certificate(prob, g, p.zero_force)
-                r = friction_ratio(g[:k], g[k:])
+                r = friction_ratio(g[:k], _components(g, k, d))
                 if r < r_best:
                     f_best, r_best = g, r
                 if r <= mu_c:

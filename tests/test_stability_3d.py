@@ -1,0 +1,138 @@
+"""mu_min of sphere networks (d = 3): socp exact, lp_pyramid's proven bracket.
+
+Networks with a known answer, built by hand in a periodic cell
+(constructions shared with tests/test_packing_3d.py):
+
+* the compressed one-cell-per-side FCC crystal (32 spheres, 12 contacts
+  each): equal normal forces balance it, mu_min = 0 exactly;
+* the closed zigzag chain: every sphere has two contacts whose normals make
+  angle theta with the chain, its only self-stress is compression along x,
+  so the forces are fixed up to scale and mu_min = tan(theta) exactly;
+* the same chain with one sphere lifted out of the plane: its contact
+  points are no longer collinear, no self-stress exists, mu_min = inf;
+* random overlapping bidisperse spheres (generic geometry, finite mu_min
+  of order 1-10), where socp is compared with the lp bracket.
+
+Every tolerance says where it comes from.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from framework.physics.balance import balance_problem, check_certificate
+from framework.physics.packing import ContactNetwork, Packing
+from framework.plugins import default_registry
+
+from packing_factory import fcc_packing
+from test_packing_3d import random_spheres, zigzag
+
+pytest.importorskip("cvxpy")
+
+#: socp bisects in the angle to rtol = 1e-8 in mu; its certificate is an upper
+#: bound and its own ratio, so it is within 1e-8 (relative) of an exact answer
+#: whenever the decisions are exact (measured: 1e-15 on the zigzag chains, the
+#: Dinkelbach jump lands on the exact value)
+SOCP_RTOL = 1e-8
+
+
+def estimator(name, **params):
+    return default_registry().get("stability", name)(params)
+
+
+def chain(theta):
+    return ContactNetwork.from_packing(zigzag(6, theta), 2)
+
+
+def broken_chain():
+    """The zigzag with sphere 2 lifted by 0.02 in z: all six contacts remain
+    (distance sqrt(0.999^2 + 0.02^2) < 1), the contact points leave the line
+    the forces must follow, and the balance matrix has full column rank
+    (smallest singular value 5e-3, no self-stress)."""
+    p = zigzag(6, 0.3)
+    pos = p.positions.copy()
+    pos[2, 2] += 0.02
+    return ContactNetwork.from_packing(Packing(pos, p.diameters, p.box), 2)
+
+
+def random_network(seed):
+    return ContactNetwork.from_packing(random_spheres(32, 0.7, seed), 3)
+
+
+def assert_certificate(net, r, mu):
+    """The returned forces are what the result says: balanced (residual
+    1e-12 of max f_n: the repair leaves ~1e-15), f_n >= 0, sum f_n = 1
+    (1e-12: a rescaling) and their own largest Euclidean ratio is mu_min
+    (recomputed, so equal to rounding, 1e-12)."""
+    cert = check_certificate(net, r.f_n, r.f_t)
+    assert r.f_t.shape == (len(net.pairs), 3)
+    assert cert.residual < 1e-12 and cert.min_fn >= 0.0
+    assert abs(np.sum(r.f_n) - 1.0) < 1e-12
+    assert cert.max_ratio == pytest.approx(mu, rel=1e-12, abs=1e-15)
+
+
+# --------------------------------------------------------------------------
+# socp: exact in 3D
+# --------------------------------------------------------------------------
+def test_socp_solves_three_dimensions():
+    assert estimator("socp").dimensions == (2, 3)
+
+
+def test_socp_compressed_fcc_needs_no_friction():
+    """Every contact of the squeezed FCC crystal carries the same normal
+    force (cubic symmetry), so mu = 0 is tried first and succeeds; the
+    certificate is exactly frictionless (the repair uses the f_n columns)."""
+    net = ContactNetwork.from_packing(fcc_packing(2), 3)
+    r = estimator("socp").mu_min(net)
+    assert r.status == "optimal" and r.mu_min == 0.0
+    assert np.all(r.f_t == 0.0)
+    assert_certificate(net, r, 0.0)
+
+
+@pytest.mark.parametrize("theta", [0.1, 0.3, 0.7])
+def test_socp_zigzag_needs_exactly_tan_theta(theta):
+    """The chain's forces are unique up to scale, with |f_t|/f_n = tan(theta)
+    at every contact: socp must land there to its bisection tolerance, the
+    forces must be the compression along x (f_n = cos theta / sum, 1e-9:
+    the bisection's forces before the final rescaling are exact to the
+    tolerance of mu), and the bisection's lower end must not pass it."""
+    net = chain(theta)
+    r = estimator("socp").mu_min(net)
+    assert r.status == "optimal"
+    assert r.mu_min == pytest.approx(math.tan(theta), rel=SOCP_RTOL)
+    assert r.info["mu_lower"] <= math.tan(theta) * (1 + 1e-12)
+    np.testing.assert_allclose(r.f_n, np.full(6, 1 / 6), rtol=1e-9)
+    assert_certificate(net, r, r.mu_min)
+
+
+def test_socp_the_broken_chain_is_infeasible():
+    r = estimator("socp").mu_min(broken_chain())
+    assert r.status == "infeasible" and r.mu_min == math.inf
+
+
+def test_socp_uses_the_euclidean_cone_not_a_box():
+    """On the zigzag at theta = 0.7 the tangential forces are split over
+    both basis vectors (the test of tests/test_packing_3d.py shows the
+    larger component is below 0.99 |f_t|): a program on the box
+    max(|f_1|, |f_2|) <= mu f_n would accept mu < tan(theta).  socp at
+    mu_max = 0.99 tan(theta) finds nothing."""
+    theta = 0.7
+    r = estimator("socp", mu_max=0.99 * math.tan(theta)).mu_min(chain(theta))
+    assert r.status == "infeasible" and r.mu_min == math.inf
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_socp_random_networks_give_checked_certificates(seed):
+    """Generic networks with finite mu_min (1.7 and 2.3): an optimal status
+    and a checked certificate.  Seed 0 is one where clarabel's answer at
+    mu_max = 1e6 is inaccurate (rejected) and the estimator steps down to
+    mu = 1e4 to decide finiteness (info["mu_top"])."""
+    net = random_network(seed)
+    r = estimator("socp").mu_min(net)
+    assert r.status == "optimal" and 0.5 < r.mu_min < 10.0
+    assert r.info["mu_lower"] <= r.mu_min
+    assert_certificate(net, r, r.mu_min)
+    if seed == 0:
+        assert r.info["mu_top"] < 1e6
