@@ -47,9 +47,9 @@ def checked(result, network, tol=1e-8):
     return cert.max_ratio
 
 
-def test_registry_finds_the_three_estimators():
+def test_registry_finds_the_four_estimators():
     reg = Registry(modules=[lp_module, socp_module, mc_module], load_entry_points=False)
-    assert reg.names("stability") == ["lp", "monte_carlo", "socp"]
+    assert reg.names("stability") == ["lp", "lp_pyramid", "monte_carlo", "socp"]
 
 
 @pytest.mark.parametrize("method", ["newton", "bisection"])

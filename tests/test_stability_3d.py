@@ -136,3 +136,116 @@ def test_socp_random_networks_give_checked_certificates(seed):
     assert_certificate(net, r, r.mu_min)
     if seed == 0:
         assert r.info["mu_top"] < 1e6
+
+
+# --------------------------------------------------------------------------
+# lp_pyramid: the inscribed / circumscribed polyhedral bracket
+# --------------------------------------------------------------------------
+#: slack of the bracket's ratio bound (1 + rtol) / cos(pi/K): the root finder's
+#: rtol = 1e-8 plus a certificate's excess over its trial angle on lightly loaded
+#: contacts (~lp_tolerance / f_n, measured up to 2e-8 relative in 2D, 7e-9 here)
+RATIO_SLACK = 1e-7
+
+
+def bound(k):
+    return 1.0 / math.cos(math.pi / k)
+
+
+def assert_bracket(r, k):
+    """mu_lower <= mu_min <= mu_pyramid and mu_min / mu_lower <= 1/cos(pi/K)."""
+    lo, up = r.info["mu_lower"], r.info["mu_pyramid"]
+    assert r.status == "bracket" and r.info["facets"] == k
+    assert r.info["bracket_bound"] == pytest.approx(bound(k), rel=1e-15)
+    assert 0.0 < lo <= r.mu_min <= up * (1 + 1e-12)
+    assert up / lo <= bound(k) * (1 + RATIO_SLACK)
+
+
+def test_lp_pyramid_is_for_three_dimensions_only():
+    est = estimator("lp_pyramid")
+    assert est.dimensions == (3,) and est.params.facets == 16
+    with pytest.raises(ValueError, match=r"'lp_pyramid' solves d in \(3,\), not a 2D network"):
+        from packing_factory import network, two_disk_cell
+        est.mu_min(network(two_disk_cell(0.3), 2))
+    for bad in (2, 0, 1025):
+        with pytest.raises(ValueError):
+            estimator("lp_pyramid", facets=bad)
+
+
+def test_lp_pyramid_compressed_fcc_is_exactly_frictionless():
+    """G(0) = 0: normal forces alone balance the crystal; mu_min = 0 is then
+    exact (a frictionless certificate), so the status is optimal, not a bracket."""
+    net = ContactNetwork.from_packing(fcc_packing(2), 3)
+    r = estimator("lp_pyramid", facets=4).mu_min(net)
+    assert r.status == "optimal" and r.mu_min == 0.0 and r.info["mu_lower"] == 0.0
+    assert np.all(r.f_t == 0.0)
+    assert_certificate(net, r, 0.0)
+
+
+@pytest.mark.parametrize("k", [3, 4, 8, 16])
+@pytest.mark.parametrize("theta", [0.1, 0.7])
+def test_lp_pyramid_brackets_the_zigzag(theta, k):
+    """The chain's forces are unique up to scale, so the certificate is the
+    compression itself: its Euclidean ratio is tan(theta) (1e-8: the LP's
+    feasibility tolerance 1e-10 on forces of mean 1, and rtol), whatever K;
+    the bracket's ends enclose it and obey the ratio bound."""
+    net = chain(theta)
+    r = estimator("lp_pyramid", facets=k).mu_min(net)
+    assert_bracket(r, k)
+    assert r.mu_min == pytest.approx(math.tan(theta), rel=1e-8)
+    assert r.info["mu_lower"] <= math.tan(theta) * (1 + 1e-12)
+    assert_certificate(net, r, r.mu_min)
+
+
+def test_lp_pyramid_the_broken_chain_is_infeasible():
+    r = estimator("lp_pyramid").mu_min(broken_chain())
+    assert r.status == "infeasible" and r.mu_min == math.inf
+
+
+@pytest.fixture(scope="module")
+def socp_random():
+    return {seed: estimator("socp").mu_min(random_network(seed)) for seed in (0, 1, 2)}
+
+
+@pytest.mark.parametrize("k", [4, 8, 16, 64])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_lp_pyramid_bracket_contains_socp_and_narrows_as_one_over_cos(socp_random, seed, k):
+    """On generic networks (mu_min 1.7, 2.3 and 8.1): socp's exact value lies
+    in the bracket and the bracket's width obeys 1/cos(pi/K) (1.414 at K = 4,
+    1.0012 at K = 64).  mu_lower is a proof (<= the true value) and socp's a
+    certificate (>= it), so mu_lower <= socp needs only the LP's tolerance
+    (1e-8 relative); socp <= lp's certificate needs socp's own bisection
+    gap (rtol 1e-8; measured 1e-8 on seed 2) to be small against the
+    bracket (7.5e-5 relative at K = 256, larger below)."""
+    net = random_network(seed)
+    r = estimator("lp_pyramid", facets=k).mu_min(net)
+    assert_bracket(r, k)
+    assert_certificate(net, r, r.mu_min)
+    exact = socp_random[seed]
+    assert exact.status == "optimal"
+    assert r.info["mu_lower"] <= exact.mu_min * (1 + 1e-8)
+    assert exact.mu_min <= r.mu_min * (1 + 1e-8)
+
+
+def test_lp_pyramid_methods_agree_and_the_slope_is_the_finite_difference():
+    """newton and bisection find the same pyramid optimum m* (to rtol, 1e-8,
+    each), bisection with more LPs; and the envelope-theorem slope -D of the
+    pyramid LP below m* matches a forward difference of G (rel 1e-4, the
+    2D edge model's tolerance: step 1e-7 against G's curvature)."""
+    from framework.physics.balance import balance_problem
+    from plugins.stability.cone_lp import PyramidConeModel
+
+    net = random_network(1)
+    a = estimator("lp_pyramid", facets=8).mu_min(net)
+    b = estimator("lp_pyramid", facets=8, method="bisection").mu_min(net)
+    assert a.info["mu_pyramid"] == pytest.approx(b.info["mu_pyramid"], rel=2e-8)
+    assert b.info["lp_solves"] > a.info["lp_solves"]
+    model = PyramidConeModel(balance_problem(net), 1e-10, 8)
+    phi_star = math.atan(a.info["mu_pyramid"])
+    for phi in (0.3 * phi_star, 0.9 * phi_star):
+        s, t = model.solve(phi), model.solve(phi + 1e-7)
+        assert s.value > 1e-6
+        assert (t.value - s.value) / 1e-7 == pytest.approx(-s.descent, rel=1e-4)
+    above = model.solve(1.001 * phi_star)
+    assert above.value <= 1e-10
+    f = model.clean(above.forces, 1e-9)
+    assert model.angle(f) <= 1.001 * phi_star * (1 + 1e-6)

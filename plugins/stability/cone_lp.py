@@ -85,9 +85,10 @@ def _stacked_matrix(prob: BalanceProblem, phi: float) -> sp.csc_matrix:
 
 def _frictionless(prob: BalanceProblem, tol: float) -> np.ndarray | None:
     """Normal forces alone (f_t = 0, torque rows void) balancing every disk,
-    with mean 1; ``None`` if there are none."""
+    with mean 1 (the d force blocks of the rows); ``None`` if there are none.
+    Returns ``[f_n | 0]`` with the d - 1 tangential blocks of zeros."""
     k = prob.k
-    an = prob.matrix.tocsr()[:2 * prob.n_disks, :k]
+    an = prob.matrix.tocsr()[:prob.d * prob.n_disks, :k]
     a_eq = sp.vstack([an, sp.csr_matrix(np.ones((1, k)))]).tocsc()
     b_eq = np.zeros(a_eq.shape[0])
     b_eq[-1] = float(k)
@@ -97,7 +98,7 @@ def _frictionless(prob: BalanceProblem, tol: float) -> np.ndarray | None:
         return None
     if res.status != 0:
         raise LPSolveError(f"HiGHS failed on the frictionless problem: {res.message}")
-    return np.concatenate([res.x, np.zeros(k)])
+    return np.concatenate([res.x, np.zeros((prob.d - 1) * k)])
 
 
 class LinprogConeModel:
@@ -260,7 +261,71 @@ class WarmConeModel(_HighsConeModel):
         return ConeSolve(phi, objective, x[:-1].copy(), d)
 
 
-class EdgeConeModel(_HighsConeModel):
+class _RewrittenColumnsModel(_HighsConeModel):
+    """A model whose angle lives in column values (``_write_angle`` rewrites
+    ``_val``): the model is passed again with the previous basis."""
+
+    def _set_angle(self, phi: float) -> None:
+        if phi == self._phi:
+            return
+        h = self._h
+        basis = h.getBasis()
+        self._write_angle(phi)
+        self._lp.a_matrix_.value_ = self._val
+        h.passModel(self._lp)
+        if basis.valid:
+            h.setBasis(basis)
+        self._phi = phi
+
+    def _pass(self, mod, highs_cls, n_free: int, n_excess: int, tol: float) -> None:
+        """The HiGHS instance of the columns ``_start, _index, _val``: ``n_free``
+        edge columns at cost 0, then ``n_excess`` excess columns at cost 1, all
+        non-negative; rows ``A f = 0`` (``_r`` of them) and the normalisation
+        ``= k``; counters at zero."""
+        k, r = self.k, self._r
+        n_col, n_row = n_free + n_excess, r + 1
+        lp = mod.HighsLp()
+        lp.num_col_, lp.num_row_ = n_col, n_row
+        lp.a_matrix_.num_col_, lp.a_matrix_.num_row_ = n_col, n_row
+        lp.a_matrix_.format_ = mod.MatrixFormat.kColwise
+        lp.a_matrix_.start_, lp.a_matrix_.index_, lp.a_matrix_.value_ = self._start, self._index, self._val
+        lp.col_cost_ = np.concatenate([np.zeros(n_free), np.ones(n_excess)])
+        lp.col_lower_ = np.zeros(n_col)
+        lp.col_upper_ = np.full(n_col, math.inf)
+        lp.row_lower_ = np.concatenate([np.zeros(r), [float(k)]])
+        lp.row_upper_ = lp.row_lower_.copy()
+        self._h, self._mod, self._lp = _silent_highs(highs_cls, lp, tol), mod, lp
+        self._phi = 0.0
+        self.n_solves = 0
+        self.n_ipm = 0
+        self.simplex_iterations = 0
+
+
+def _edge_blocks(parts: list, r: int):
+    """The column pattern shared by edge columns that combine the columns of
+    ``parts`` (CSC blocks of the balance matrix, k columns each) with a 1 in
+    the normalisation row ``r``: per column its pattern rows (the union of the
+    parts' rows, explicit zeros kept), then row r.  Returns ``(block starts
+    (k + 1), row indices, mask of the non-normalisation entries, each part's
+    values on the pattern)``."""
+    k = parts[0].shape[1]
+    pat = sum(abs(m) for m in parts).tocsc()
+    pat.sort_indices()
+    per = np.diff(pat.indptr)
+    rows = pat.indices.astype(np.int64)
+    cols = np.repeat(np.arange(k), per)
+    values = tuple(np.asarray(m[rows, cols]).ravel() for m in parts)
+    blk_start = np.concatenate([[0], np.cumsum(per + 1)])
+    norm_pos = blk_start[1:] - 1
+    inner = np.ones(blk_start[-1], dtype=bool)
+    inner[norm_pos] = False
+    blk_index = np.empty(blk_start[-1], dtype=np.int64)
+    blk_index[inner] = rows
+    blk_index[norm_pos] = r
+    return blk_start, blk_index, inner, values
+
+
+class EdgeConeModel(_RewrittenColumnsModel):
     """An equivalent ``G(phi)`` with the cone written by its edges.
 
     Per contact, ``f_n = cos(phi) (a + b)`` and ``f_t = sin(phi) (a - b) + p - q``
@@ -297,22 +362,7 @@ class EdgeConeModel(_HighsConeModel):
         self._r = r
         an, at = a[:, :k].tocsc(), a[:, k:].tocsc()
         at.sort_indices()
-        # pattern of an edge column: the union of A_n,c and A_t,c (explicit zeros kept)
-        pat = (abs(an) + abs(at)).tocsc()
-        pat.sort_indices()
-        per = np.diff(pat.indptr)
-        rows = pat.indices.astype(np.int64)
-        cols = np.repeat(np.arange(k), per)
-        self._vn = np.asarray(an[rows, cols]).ravel()
-        self._vt = np.asarray(at[rows, cols]).ravel()
-        # one edge block: per column its pattern rows, then the normalisation row r
-        blk_start = np.concatenate([[0], np.cumsum(per + 1)])
-        norm_pos = blk_start[1:] - 1
-        inner = np.ones(blk_start[-1], dtype=bool)
-        inner[norm_pos] = False
-        blk_index = np.empty(blk_start[-1], dtype=np.int64)
-        blk_index[inner] = rows
-        blk_index[norm_pos] = r
+        blk_start, blk_index, inner, (self._vn, self._vt) = _edge_blocks([an, at], r)
         self._inner, self._nb = inner, int(blk_start[-1])
         t_len = np.diff(at.indptr)
         t_start = np.concatenate([[0], np.cumsum(t_len)])
@@ -326,42 +376,14 @@ class EdgeConeModel(_HighsConeModel):
         self._val[:nb][~inner] = 1.0
         self._val[nb:2 * nb][~inner] = 1.0
         self._write_angle(0.0)
-        n_col, n_row = 4 * k, r + 1
-        lp = mod.HighsLp()
-        lp.num_col_, lp.num_row_ = n_col, n_row
-        lp.a_matrix_.num_col_, lp.a_matrix_.num_row_ = n_col, n_row
-        lp.a_matrix_.format_ = mod.MatrixFormat.kColwise
-        lp.a_matrix_.start_, lp.a_matrix_.index_, lp.a_matrix_.value_ = self._start, self._index, self._val
-        lp.col_cost_ = np.concatenate([np.zeros(2 * k), np.ones(2 * k)])
-        lp.col_lower_ = np.zeros(n_col)
-        lp.col_upper_ = np.full(n_col, math.inf)
-        lp.row_lower_ = np.concatenate([np.zeros(r), [float(k)]])
-        lp.row_upper_ = lp.row_lower_.copy()
-        h = _silent_highs(highs_cls, lp, tol)
-        self._h, self._mod, self._lp = h, mod, lp
+        self._pass(mod, highs_cls, n_free=2 * k, n_excess=2 * k, tol=tol)
         self._an_t, self._at_t = an.T.tocsr(), at.T.tocsr()
-        self._phi = 0.0
-        self.n_solves = 0
-        self.n_ipm = 0
-        self.simplex_iterations = 0
 
     def _write_angle(self, phi: float) -> None:
         c, s = math.cos(phi), math.sin(phi)
         nb, inner = self._nb, self._inner
         self._val[:nb][inner] = c * self._vn + s * self._vt
         self._val[nb:2 * nb][inner] = c * self._vn - s * self._vt
-
-    def _set_angle(self, phi: float) -> None:
-        if phi == self._phi:
-            return
-        h = self._h
-        basis = h.getBasis()
-        self._write_angle(phi)
-        self._lp.a_matrix_.value_ = self._val
-        h.passModel(self._lp)
-        if basis.valid:
-            h.setBasis(basis)
-        self._phi = phi
 
     def _read(self, phi, x, y, objective) -> ConeSolve:
         y = y[:self._r]
@@ -371,6 +393,121 @@ class EdgeConeModel(_HighsConeModel):
         d = float(-s * ((self._an_t @ y) @ (a + b)) + c * ((self._at_t @ y) @ (a - b)))
         f = np.concatenate([c * (a + b), s * (a - b) + p - q])
         return ConeSolve(phi, objective, f, d)
+
+
+class PyramidConeModel(_RewrittenColumnsModel):
+    """``G(phi)`` of 3D contacts with the Coulomb cone replaced by a K-sided pyramid.
+
+    P_K is the regular K-gon with vertices ``v_j = (cos theta_j, sin theta_j)``,
+    ``theta_j = 2 pi j / K``, in the contact's tangent basis (t1, t2) (its
+    orientation is that arbitrary basis: a property of the contact alone).  At
+    angle phi the pyramid holds the forces ``f_n = cos(phi) sum_j a_j``,
+    ``(f_1, f_2) = sin(phi) sum_j a_j v_j`` with ``a_j >= 0``: the cone over
+    ``tan(phi) f_n P_K``.  As :class:`EdgeConeModel` (the 2D pair of edges is
+    K = 2 with v = +-1), a tangential excess ``e = (p1 - q1, p2 - q2)``,
+    ``p, q >= 0``, is added and ``G(phi) = min sum (p + q)`` subject to
+    ``A f = 0`` and ``sum_j,c a_j,c = k``, so ``G(phi) = 0`` exactly when
+    forces exist with ``f_t in tan(phi) f_n P_K``; G is non-increasing and
+    ``-dG/dphi = D = y^T (dA/dphi) x`` from the row duals (envelope theorem).
+
+    The gauge of P_K (the smallest s with ``v in s P_K``) is
+    ``max_j (u_j . v) / cos(pi/K)`` over the facet normals
+    ``u_j = (cos((2j + 1) pi/K), sin((2j + 1) pi/K))``: the facets lie at
+    distance cos(pi/K) from the centre.  :meth:`angle` is the largest
+    ``atan(gauge(f_t) / f_n)`` of a set of forces, the angle at which they
+    fit the pyramid.
+
+    Columns ``[a (K blocks of k) | p1 | q1 | p2 | q2]``, rows
+    ``[A f = 0 | sum a = k]`` (6N' + 1).  The angle changes the K edge blocks
+    only; they are rewritten in the CSC value array and the model passed
+    again with the previous basis (as :class:`EdgeConeModel`).
+    """
+
+    name = "highs_pyramid"
+
+    def __init__(self, prob: BalanceProblem, tol: float, facets: int):
+        if prob.d != 3 or not prob.frictional:
+            raise ValueError("PyramidConeModel is for frictional 3D balance problems")
+        mod, highs_cls = _highs_core()
+        k = prob.k
+        self.prob, self.k, self.tol, self.facets = prob, k, tol, int(facets)
+        theta = 2.0 * math.pi * np.arange(self.facets) / self.facets
+        self._cos_v, self._sin_v = np.cos(theta), np.sin(theta)
+        mid = theta + math.pi / self.facets
+        self._u = np.stack([np.cos(mid), np.sin(mid)], axis=1)        # (K, 2) facet normals
+        self._inradius = math.cos(math.pi / self.facets)
+        a = prob.matrix.tocsc()
+        r = a.shape[0]
+        self._r = r
+        an, a1, a2 = a[:, :k].tocsc(), a[:, k:2 * k].tocsc(), a[:, 2 * k:].tocsc()
+        for m in (a1, a2):
+            m.sort_indices()
+        blk_start, blk_index, inner, (self._vn, self._v1, self._v2) = _edge_blocks([an, a1, a2], r)
+        nb, kk = int(blk_start[-1]), self.facets
+        self._inner, self._nb = inner, nb
+        starts = [j * nb + blk_start[:-1] for j in range(kk)]
+        index = [blk_index] * kk
+        vals = [np.zeros(nb)] * kk
+        off = kk * nb
+        for m, sign in ((a1, 1.0), (a1, -1.0), (a2, 1.0), (a2, -1.0)):
+            starts.append(off + m.indptr[:-1])
+            index.append(m.indices)
+            vals.append(sign * m.data)
+            off += m.nnz
+        starts.append(np.array([off]))
+        self._start = np.concatenate(starts).astype(np.int32)
+        self._index = np.concatenate(index).astype(np.int32)
+        self._val = np.concatenate(vals)
+        self._write_angle(0.0)
+        self._pass(mod, highs_cls, n_free=kk * k, n_excess=4 * k, tol=tol)
+        self._an_t, self._a1_t, self._a2_t = an.T.tocsr(), a1.T.tocsr(), a2.T.tocsr()
+
+    def _write_angle(self, phi: float) -> None:
+        c, s = math.cos(phi), math.sin(phi)
+        nb, inner = self._nb, self._inner
+        for j in range(self.facets):
+            blk = self._val[j * nb:(j + 1) * nb]
+            blk[inner] = c * self._vn + s * (self._cos_v[j] * self._v1 + self._sin_v[j] * self._v2)
+            blk[~inner] = 1.0
+
+    def _read(self, phi, x, y, objective) -> ConeSolve:
+        y = y[:self._r]
+        k, kk = self.k, self.facets
+        a = x[:kk * k].reshape(kk, k)
+        p1, q1, p2, q2 = x[kk * k:].reshape(4, k)
+        c, s = math.cos(phi), math.sin(phi)
+        yn, y1, y2 = self._an_t @ y, self._a1_t @ y, self._a2_t @ y
+        # dA/dphi of edge column (j, c): -sin A_n,c + cos (cos theta_j A_1,c + sin theta_j A_2,c)
+        d = float(np.sum(a * (-s * yn[None, :] + c * (self._cos_v[:, None] * y1[None, :]
+                                                        + self._sin_v[:, None] * y2[None, :]))))
+        f = np.concatenate([c * a.sum(axis=0), s * (self._cos_v @ a) + p1 - q1, s * (self._sin_v @ a) + p2 - q2])
+        return ConeSolve(phi, objective, f, d)
+
+    def gauge(self, comps: np.ndarray) -> np.ndarray:
+        """Gauge of P_K of tangential components (k, 2): ``max_j u_j . v / cos(pi/K)``."""
+        return np.max(comps @ self._u.T, axis=1) / self._inradius
+
+    def clean(self, f: np.ndarray, zero_force: float) -> np.ndarray:
+        """As :func:`plugins.stability.lp.clean_forces` in 3D: contacts whose |f_n| and
+        |f_t| are below ``zero_force * max f_n`` are zeroed, f_n round-off
+        negatives clipped."""
+        k = self.k
+        fn, ft = f[:k].copy(), f[k:].reshape(2, k).copy()
+        scale = max(float(np.max(fn, initial=0.0)), 0.0)
+        off = (np.abs(fn) <= zero_force * scale) & (np.hypot(ft[0], ft[1]) <= zero_force * scale)
+        fn[off] = 0.0
+        ft[:, off] = 0.0
+        return np.concatenate([np.maximum(fn, 0.0), ft.ravel()])
+
+    def angle(self, f: np.ndarray) -> float:
+        """Largest pyramid angle ``atan2(gauge(f_t), f_n)`` over loaded contacts
+        (unloaded ones are exactly zero after :meth:`clean`)."""
+        k = self.k
+        fn, comps = f[:k], f[k:].reshape(2, k).T
+        loaded = (fn > 0.0) | np.any(comps != 0.0, axis=1)
+        if not loaded.any():
+            return 0.0
+        return float(np.max(np.arctan2(self.gauge(comps[loaded]), fn[loaded])))
 
 
 def cone_model(prob: BalanceProblem, tol: float, backend: str, pricing: str = "devex"):

@@ -1,4 +1,6 @@
-"""StabilityEstimator ``lp``: exact mu_min of a 2D contact network with HiGHS.
+"""StabilityEstimator ``lp``: exact mu_min of a 2D contact network with HiGHS,
+and ``lp_pyramid``: a proven bracket of mu_min of a 3D one (polyhedral cones,
+:class:`PyramidLPEstimator`).
 
 Problem.  Over the backbone's contact forces ``f = [f_n | f_t]``
 (:mod:`framework.physics.balance`): balance ``A f = 0``, ``f_n >= 0``, a
@@ -101,7 +103,17 @@ class LPEstimator(StabilityEstimator):
 
     name = "lp"
 
-    class Params(Params):
+    class Tolerances(Params):
+        """The root finder's tolerances and limits, shared with lp_pyramid."""
+        rtol: float = Field(1e-8, ge=1e-13, le=0.1, description="relative tolerance on mu_min (lp_pyramid: on the pyramid's m*)")
+        atol: float = Field(1e-12, ge=0.0, le=1e-3, description="absolute tolerance on mu_min (lp_pyramid: on the pyramid's m*)")
+        lp_tolerance: float = Field(1e-10, ge=1e-12, le=1e-6,
+                                    description="HiGHS primal/dual feasibility tolerance (forces of mean 1)")
+        zero_force: float = Field(1e-9, ge=0.0, le=1e-6,
+                                  description="contacts below this fraction of max f_n count as unloaded")
+        max_lp_solves: int = Field(200, ge=2, le=10000, description="limit on LP solves per network")
+
+    class Params(Tolerances):
         method: Literal["newton", "bisection"] = Field(
             "newton", description="safeguarded Newton on G(phi) with a proven bracket, or plain bisection")
         backend: Literal["auto", "highs_edge", "highs_warm", "linprog"] = Field(
@@ -117,13 +129,6 @@ class LPEstimator(StabilityEstimator):
         pricing: Literal["devex", "steepest_edge"] = Field(
             "devex", description="highs_warm: HiGHS dual simplex pricing (devex without presolve, or "
                                  "HiGHS's default dual steepest edge)")
-        rtol: float = Field(1e-8, ge=1e-13, le=0.1, description="relative tolerance on mu_min")
-        atol: float = Field(1e-12, ge=0.0, le=1e-3, description="absolute tolerance on mu_min")
-        lp_tolerance: float = Field(1e-10, ge=1e-12, le=1e-6,
-                                    description="HiGHS primal/dual feasibility tolerance (forces of mean 1)")
-        zero_force: float = Field(1e-9, ge=0.0, le=1e-6,
-                                  description="contacts below this fraction of max f_n count as unloaded")
-        max_lp_solves: int = Field(200, ge=2, le=10000, description="limit on LP solves per network")
 
     def mu_min(self, network: ContactNetwork) -> MuMinResult:
         self.require_dimension(network)
@@ -217,10 +222,21 @@ class LPEstimator(StabilityEstimator):
             return newton, step
         return est, abs(est - newton)
 
-    def _solve(self, model):
-        """Returns ``(status, forces or None, proven lower angle, info)``."""
+    def _solve(self, model, clean=None, angle=None):
+        """Returns ``(status, forces or None, proven lower angle, info)``.
+
+        ``clean(f)`` zeroes unloaded contacts of an LP solution and ``angle(f)``
+        is the largest cone angle of forces, in the model's own cone (default:
+        the 2D :func:`clean_forces` and :func:`max_angle`; the pyramid of
+        :class:`PyramidLPEstimator` passes its gauge)."""
         p = self.params
         k, tol = model.k, p.lp_tolerance
+        if clean is None:
+            def clean(f):
+                return clean_forces(f, k, p.zero_force)
+        if angle is None:
+            def angle(f):
+                return max_angle(f, k)
         big = getattr(model, "n_ipm", None) is not None and k >= p.ipm_min_contacts
         last_phi = [None]
 
@@ -236,7 +252,7 @@ class LPEstimator(StabilityEstimator):
             # HiGHS's frictionless optimum may carry round-off negatives (-5e-11 seen): the
             # same cleaning as every other certificate, or the checked ratio is infinite
             f0 = model.frictionless()
-            f = clean_forces(f0 if f0 is not None else first.forces, k, p.zero_force)
+            f = clean(f0 if f0 is not None else first.forces)
             return "optimal", f, 0.0, {"phase": "frictionless"}
         lower = [(0.0, first.value, first.descent)]
         lo = 0.0
@@ -285,8 +301,8 @@ class LPEstimator(StabilityEstimator):
             if sol is None:
                 raise RuntimeError("HiGHS reported no balancing forces after a feasible solve")
             if sol.value <= tol:
-                fc = clean_forces(sol.forces, k, p.zero_force)
-                ang = max_angle(fc, k)
+                fc = clean(sol.forces)
+                ang = angle(fc)
                 # stable at the trial angle (to the LP tolerance); the forces may do
                 # better (their own largest angle: a Dinkelbach jump) or, on contacts
                 # loaded at the LP-tolerance level, exceed it by ~lp_tolerance
@@ -309,6 +325,109 @@ class LPEstimator(StabilityEstimator):
         return "optimal", best_f, lo, info
 
 
+class PyramidLPEstimator(LPEstimator):
+    """A proven bracket of mu_min of a 3D network by linear programming (HiGHS).
+
+    The Coulomb cone of a sphere contact, ``|f_t| <= mu f_n`` with f_t the
+    2-vector of tangential components, is round: no LP states it exactly.
+    Replace the disk ``|f_t| <= mu f_n`` by a regular K-gon (``facets = K``)
+    in each contact's tangent plane, P_K with vertices on the unit circle
+    (:class:`plugins.stability.cone_lp.PyramidConeModel`).  Its facets lie at
+    distance ``cos(pi/K)`` from the centre, so with D the unit disk::
+
+        cos(pi/K) D  subset  P_K  subset  D.
+
+    Let ``m*`` be the smallest m at which balancing forces with
+    ``f_t in m f_n P_K`` exist (an LP problem: the same root finder on G(phi)
+    as :class:`LPEstimator`, with the pyramid at half-angle phi, m = tan phi).
+
+    * Upper bound (the inscribed pyramid, ``m P_K`` inside the cone of radius
+      m): forces that fit ``m* P_K`` have ``|f_t| <= m* f_n``, so
+      ``mu_min <= m*``.  The returned certificate is such a set of forces,
+      and the returned ``mu_min`` is its own Euclidean ratio max |f_t|/f_n,
+      checked by :func:`framework.physics.balance.check_certificate`: at most
+      m* and often below it (the forces need not sit at the K-gon's
+      vertices).
+    * Lower bound (the circumscribed pyramid, ``(mu / cos(pi/K)) P_K``
+      around the cone of radius mu): if the true cone were feasible at some
+      ``mu < cos(pi/K) m*``, those forces would fit ``(mu / cos(pi/K)) P_K``
+      with ``mu / cos(pi/K) < m*``, against the minimality of m*.  So
+      ``mu_min >= cos(pi/K) m*``; with ``m_lo`` the root finder's proven
+      lower end (G > lp_tolerance there), ``info["mu_lower"] =
+      cos(pi/K) m_lo``.
+
+    One sequence of LPs gives both ends (the two pyramids are the same
+    polytope at two scales), and the bracket narrows with K as::
+
+        mu_min(returned) / mu_lower  <=  m* / (cos(pi/K) m_lo)
+                                     <=  (1 + rtol) / cos(pi/K)
+
+    (up to ``atol`` and the LP-tolerance excess of a certificate, ~2e-8
+    relative as in 2D): 1.4142 at K = 4, 1.0824 at K = 8, 1.0196 at K = 16,
+    1.0048 at K = 32; for large K, ``1/cos(pi/K) - 1 ~ pi^2 / (2 K^2)``, so
+    each doubling of K narrows the bracket four times.  ``info`` carries
+    ``mu_lower``, ``mu_pyramid`` (= tan of the best certificate's pyramid
+    angle, the inscribed pyramid's mu_min to rtol), ``facets`` and
+    ``bracket_bound`` (1/cos(pi/K)).
+
+    Status: "optimal" when normal forces alone balance the network (mu_min
+    = 0 is then exact: frictionless certificate, mu_lower = 0); "bracket"
+    otherwise (true mu_min in ``[mu_lower, mu_min]``); "infeasible" (mu_min =
+    inf) when even the circumscribed pyramid at every finite angle admits no
+    balancing forces with f_n >= 0 (the LP's proof, as in 2D); "failed" if
+    HiGHS fails.
+    """
+
+    name = "lp_pyramid"
+    dimensions = (3,)
+
+    class Params(LPEstimator.Tolerances):
+        facets: int = Field(16, ge=3, le=1024,
+                            description="K, sides of the polygon replacing each contact's Coulomb disk: "
+                                        "mu_min / mu_lower <= 1/cos(pi/K) (1.0196 at 16); the LP has "
+                                        "(K + 4) k columns; 3 is the fewest sides that bound a polygon")
+        method: Literal["newton", "bisection"] = Field(
+            "newton", description="safeguarded Newton on G(phi) with a proven bracket, or plain bisection")
+        ipm_min_contacts: int = Field(
+            1000, ge=0, description="networks with at least this many backbone contacts solve the first "
+                                    "LP, and any LP whose angle is more than ipm_jump from the last one, by "
+                                    "interior point with crossover instead of warm dual simplex")
+        ipm_jump: float = Field(0.01, ge=0.0, description="angle jump (radians) above which an LP counts as far")
+
+    def mu_min(self, network: ContactNetwork) -> MuMinResult:
+        from plugins.stability.cone_lp import PyramidConeModel
+
+        self.require_dimension(network)
+        t0 = time.perf_counter()
+        p = self.params
+        prob = balance_problem(network, frictional=True)
+        model = PyramidConeModel(prob, p.lp_tolerance, p.facets)
+        n_all = len(network.pairs)
+        cos_k = math.cos(math.pi / p.facets)
+        base = {"facets": p.facets, "bracket_bound": 1.0 / cos_k}
+        try:
+            status, f, lo, info = self._solve(model, clean=lambda g: model.clean(g, p.zero_force),
+                                              angle=model.angle)
+        except LPSolveError as err:
+            return self.result(math.nan, np.zeros(n_all), np.zeros((n_all, 3)), "failed",
+                               time.perf_counter() - t0, math.nan,
+                               {**base, "errors": [str(err)], "lp_solves": model.n_solves})
+        info = {**info, **base, "lp_solves": model.n_solves, "backend": model.name, "ipm_solves": model.n_ipm,
+                "mu_lower": cos_k * math.tan(lo) if lo < HALF_PI else math.inf}
+        if f is None:
+            return self.result(math.inf, np.zeros(n_all), np.zeros((n_all, 3)), status,
+                               time.perf_counter() - t0, math.nan, info)
+        ang = model.angle(f)
+        info["mu_pyramid"] = math.tan(ang) if ang < HALF_PI else math.inf
+        fn, ft = prob.split(f)
+        total = float(np.sum(fn))
+        fn, ft = fn / total, ft / total
+        cert = check_certificate(network, fn, ft)
+        if status == "optimal" and info.get("phase") != "frictionless":
+            status = "bracket"
+        return self.result(cert.max_ratio, fn, ft, status, time.perf_counter() - t0, cert.residual, info)
+
+
 @hookimpl
 def families_plugins():
-    return [LPEstimator]
+    return [LPEstimator, PyramidLPEstimator]
