@@ -178,6 +178,9 @@ class _HighsConeModel:
     """What the two HiGHS formulations share: one warm instance, an angle
     setter (``_set_angle``) and a reader of the optimum (``_read``)."""
 
+    #: warm simplex solves that hit ``simplex_iteration_limit`` and were redone by IPM
+    n_capped = 0
+
     def solve(self, phi: float, ipm: bool = False) -> ConeSolve | None:
         """``G(phi)``; ``ipm``: interior point with crossover instead of a warm dual simplex;
         ``None`` when infeasible."""
@@ -193,6 +196,12 @@ class _HighsConeModel:
         info = h.getInfo()
         self.simplex_iterations += info.simplex_iteration_count
         status = h.getModelStatus()
+        if status == status_enum.kIterationLimit and not ipm:
+            # a capped warm simplex (only models that set simplex_iteration_limit):
+            # start again by interior point with crossover, from no basis
+            self.n_capped += 1
+            h.clearSolver()
+            return self.solve(phi, ipm=True)
         if status == status_enum.kInfeasible:
             return None
         if status != status_enum.kOptimal:
@@ -460,6 +469,12 @@ class PyramidConeModel(_RewrittenColumnsModel):
         self._val = np.concatenate(vals)
         self._write_angle(0.0)
         self._pass(mod, highs_cls, n_free=kk * k, n_excess=4 * k, tol=tol)
+        # a warm dual simplex just below the root ran without end on a N = 64 sphere
+        # network at K = 16 (its 13th solve, an angle 3e-9 below the last; normal
+        # solves there take 30-3200 iterations, the cap 5000): capped, it is redone by IPM
+        self.iteration_cap = max(5000, (kk + 4) * k)
+        self._h.setOptionValue("simplex_iteration_limit", self.iteration_cap)
+        self.n_capped = 0
         self._an_t, self._a1_t, self._a2_t = an.T.tocsr(), a1.T.tocsr(), a2.T.tocsr()
 
     def _write_angle(self, phi: float) -> None:

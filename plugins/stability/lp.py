@@ -413,6 +413,7 @@ class PyramidLPEstimator(LPEstimator):
                                time.perf_counter() - t0, math.nan,
                                {**base, "errors": [str(err)], "lp_solves": model.n_solves})
         info = {**info, **base, "lp_solves": model.n_solves, "backend": model.name, "ipm_solves": model.n_ipm,
+                "capped_solves": model.n_capped,
                 "mu_lower": cos_k * math.tan(lo) if lo < HALF_PI else math.inf}
         if f is None:
             return self.result(math.inf, np.zeros(n_all), np.zeros((n_all, 3)), status,
