@@ -127,8 +127,8 @@ def test_socp_uses_the_euclidean_cone_not_a_box():
 def test_socp_random_networks_give_checked_certificates(seed):
     """Generic networks with finite mu_min (1.7 and 2.3): an optimal status
     and a checked certificate.  Seed 0 is one where clarabel's answer at
-    mu_max = 1e6 is inaccurate (rejected) and the estimator steps down to
-    mu = 1e4 to decide finiteness (info["mu_top"])."""
+    mu_max = 1e6 is inaccurate (rejected) and the estimator steps down by
+    factors of 100 to decide finiteness (at mu = 100, info["mu_top"])."""
     net = random_network(seed)
     r = estimator("socp").mu_min(net)
     assert r.status == "optimal" and 0.5 < r.mu_min < 10.0
@@ -249,3 +249,22 @@ def test_lp_pyramid_methods_agree_and_the_slope_is_the_finite_difference():
     assert above.value <= 1e-10
     f = model.clean(above.forces, 1e-9)
     assert model.angle(f) <= 1.001 * phi_star * (1 + 1e-6)
+
+
+def test_a_capped_warm_simplex_is_redone_by_interior_point():
+    """A solve that hits the simplex iteration cap (forced here with a cap of
+    1) is redone from no basis by IPM with crossover and gives the same G
+    (1e-9 absolute: two HiGHS optima at feasibility tolerance 1e-10, forces
+    of mean 1) and the same slope (1e-6 relative: duals of the same vertex or
+    of an equivalent one)."""
+    from framework.physics.balance import balance_problem
+    from plugins.stability.cone_lp import PyramidConeModel
+
+    prob = balance_problem(random_network(1))
+    free, capped = PyramidConeModel(prob, 1e-10, 8), PyramidConeModel(prob, 1e-10, 8)
+    capped._h.setOptionValue("simplex_iteration_limit", 1)
+    for phi in (0.5, 1.0):
+        a, b = free.solve(phi), capped.solve(phi)
+        assert b.value == pytest.approx(a.value, abs=1e-9)
+        assert b.descent == pytest.approx(a.descent, rel=1e-6)
+    assert free.n_capped == 0 and capped.n_capped == 2 and capped.n_ipm == 2
