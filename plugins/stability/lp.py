@@ -346,8 +346,9 @@ class PyramidLPEstimator(LPEstimator):
       ``mu_min <= m*``.  The returned certificate is such a set of forces,
       and the returned ``mu_min`` is its own Euclidean ratio max |f_t|/f_n,
       checked by :func:`framework.physics.balance.check_certificate`: at most
-      m* and often below it (the forces need not sit at the K-gon's
-      vertices).
+      m*, and below it when the optimal forces do not sit on the K-gon's
+      vertices (the zigzag chains of the tests; on relaxed sphere packings
+      they did, and mu_min = m*).
     * Lower bound (the circumscribed pyramid, ``(mu / cos(pi/K)) P_K``
       around the cone of radius mu): if the true cone were feasible at some
       ``mu < cos(pi/K) m*``, those forces would fit ``(mu / cos(pi/K)) P_K``
