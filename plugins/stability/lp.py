@@ -105,8 +105,10 @@ class LPEstimator(StabilityEstimator):
 
     class Tolerances(Params):
         """The root finder's tolerances and limits, shared with lp_pyramid."""
-        rtol: float = Field(1e-8, ge=1e-13, le=0.1, description="relative tolerance on mu_min (lp_pyramid: on the pyramid's m*)")
-        atol: float = Field(1e-12, ge=0.0, le=1e-3, description="absolute tolerance on mu_min (lp_pyramid: on the pyramid's m*)")
+        rtol: float = Field(1e-8, ge=1e-13, le=0.1,
+                            description="relative tolerance on mu_min (lp_pyramid: on the pyramid's m*)")
+        atol: float = Field(1e-12, ge=0.0, le=1e-3,
+                            description="absolute tolerance on mu_min (lp_pyramid: on the pyramid's m*)")
         lp_tolerance: float = Field(1e-10, ge=1e-12, le=1e-6,
                                     description="HiGHS primal/dual feasibility tolerance (forces of mean 1)")
         zero_force: float = Field(1e-9, ge=0.0, le=1e-6,
