@@ -1,0 +1,270 @@
+"""mu_min of sphere networks (d = 3): socp exact, lp_pyramid's proven bracket.
+
+Networks with a known answer, built by hand in a periodic cell
+(constructions shared with tests/test_packing_3d.py):
+
+* the compressed one-cell-per-side FCC crystal (32 spheres, 12 contacts
+  each): equal normal forces balance it, mu_min = 0 exactly;
+* the closed zigzag chain: every sphere has two contacts whose normals make
+  angle theta with the chain, its only self-stress is compression along x,
+  so the forces are fixed up to scale and mu_min = tan(theta) exactly;
+* the same chain with one sphere lifted out of the plane: its contact
+  points are no longer collinear, no self-stress exists, mu_min = inf;
+* random overlapping bidisperse spheres (generic geometry, finite mu_min
+  of order 1-10), where socp is compared with the lp bracket.
+
+Every tolerance says where it comes from.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from framework.physics.balance import balance_problem, check_certificate
+from framework.physics.packing import ContactNetwork, Packing
+from framework.plugins import default_registry
+
+from packing_factory import fcc_packing
+from test_packing_3d import random_spheres, zigzag
+
+pytest.importorskip("cvxpy")
+
+#: socp bisects in the angle to rtol = 1e-8 in mu; its certificate is an upper
+#: bound and its own ratio, so it is within 1e-8 (relative) of an exact answer
+#: whenever the decisions are exact (measured: 1e-15 on the zigzag chains, the
+#: Dinkelbach jump lands on the exact value)
+SOCP_RTOL = 1e-8
+
+
+def estimator(name, **params):
+    return default_registry().get("stability", name)(params)
+
+
+def chain(theta):
+    return ContactNetwork.from_packing(zigzag(6, theta), 2)
+
+
+def broken_chain():
+    """The zigzag with sphere 2 lifted by 0.02 in z: all six contacts remain
+    (distance sqrt(0.999^2 + 0.02^2) < 1), the contact points leave the line
+    the forces must follow, and the balance matrix has full column rank
+    (smallest singular value 5e-3, no self-stress)."""
+    p = zigzag(6, 0.3)
+    pos = p.positions.copy()
+    pos[2, 2] += 0.02
+    return ContactNetwork.from_packing(Packing(pos, p.diameters, p.box), 2)
+
+
+def random_network(seed):
+    return ContactNetwork.from_packing(random_spheres(32, 0.7, seed), 3)
+
+
+def assert_certificate(net, r, mu):
+    """The returned forces are what the result says: balanced (residual
+    1e-12 of max f_n: the repair leaves ~1e-15), f_n >= 0, sum f_n = 1
+    (1e-12: a rescaling) and their own largest Euclidean ratio is mu_min
+    (recomputed, so equal to rounding, 1e-12)."""
+    cert = check_certificate(net, r.f_n, r.f_t)
+    assert r.f_t.shape == (len(net.pairs), 3)
+    assert cert.residual < 1e-12 and cert.min_fn >= 0.0
+    assert abs(np.sum(r.f_n) - 1.0) < 1e-12
+    assert cert.max_ratio == pytest.approx(mu, rel=1e-12, abs=1e-15)
+
+
+# --------------------------------------------------------------------------
+# socp: exact in 3D
+# --------------------------------------------------------------------------
+def test_socp_solves_three_dimensions():
+    assert estimator("socp").dimensions == (2, 3)
+
+
+def test_socp_compressed_fcc_needs_no_friction():
+    """Every contact of the squeezed FCC crystal carries the same normal
+    force (cubic symmetry), so mu = 0 is tried first and succeeds; the
+    certificate is exactly frictionless (the repair uses the f_n columns)."""
+    net = ContactNetwork.from_packing(fcc_packing(2), 3)
+    r = estimator("socp").mu_min(net)
+    assert r.status == "optimal" and r.mu_min == 0.0
+    assert np.all(r.f_t == 0.0)
+    assert_certificate(net, r, 0.0)
+
+
+@pytest.mark.parametrize("theta", [0.1, 0.3, 0.7])
+def test_socp_zigzag_needs_exactly_tan_theta(theta):
+    """The chain's forces are unique up to scale, with |f_t|/f_n = tan(theta)
+    at every contact: socp must land there to its bisection tolerance, the
+    forces must be the compression along x (f_n = cos theta / sum, 1e-9:
+    the bisection's forces before the final rescaling are exact to the
+    tolerance of mu), and the bisection's lower end must not pass it."""
+    net = chain(theta)
+    r = estimator("socp").mu_min(net)
+    assert r.status == "optimal"
+    assert r.mu_min == pytest.approx(math.tan(theta), rel=SOCP_RTOL)
+    assert r.info["mu_lower"] <= math.tan(theta) * (1 + 1e-12)
+    np.testing.assert_allclose(r.f_n, np.full(6, 1 / 6), rtol=1e-9)
+    assert_certificate(net, r, r.mu_min)
+
+
+def test_socp_the_broken_chain_is_infeasible():
+    r = estimator("socp").mu_min(broken_chain())
+    assert r.status == "infeasible" and r.mu_min == math.inf
+
+
+def test_socp_uses_the_euclidean_cone_not_a_box():
+    """On the zigzag at theta = 0.7 the tangential forces are split over
+    both basis vectors (the test of tests/test_packing_3d.py shows the
+    larger component is below 0.99 |f_t|): a program on the box
+    max(|f_1|, |f_2|) <= mu f_n would accept mu < tan(theta).  socp at
+    mu_max = 0.99 tan(theta) finds nothing."""
+    theta = 0.7
+    r = estimator("socp", mu_max=0.99 * math.tan(theta)).mu_min(chain(theta))
+    assert r.status == "infeasible" and r.mu_min == math.inf
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_socp_random_networks_give_checked_certificates(seed):
+    """Generic networks with finite mu_min (1.7 and 2.3): an optimal status
+    and a checked certificate.  Seed 0 is one where clarabel's answer at
+    mu_max = 1e6 is inaccurate (rejected) and the estimator steps down by
+    factors of 100 to decide finiteness (at mu = 100, info["mu_top"])."""
+    net = random_network(seed)
+    r = estimator("socp").mu_min(net)
+    assert r.status == "optimal" and 0.5 < r.mu_min < 10.0
+    assert r.info["mu_lower"] <= r.mu_min
+    assert_certificate(net, r, r.mu_min)
+    if seed == 0:
+        assert r.info["mu_top"] < 1e6
+
+
+# --------------------------------------------------------------------------
+# lp_pyramid: the inscribed / circumscribed polyhedral bracket
+# --------------------------------------------------------------------------
+#: slack of the bracket's ratio bound (1 + rtol) / cos(pi/K): the root finder's
+#: rtol = 1e-8 plus a certificate's excess over its trial angle on lightly loaded
+#: contacts (~lp_tolerance / f_n, measured up to 2e-8 relative in 2D, 7e-9 here)
+RATIO_SLACK = 1e-7
+
+
+def bound(k):
+    return 1.0 / math.cos(math.pi / k)
+
+
+def assert_bracket(r, k):
+    """mu_lower <= mu_min <= mu_pyramid and mu_min / mu_lower <= 1/cos(pi/K)."""
+    lo, up = r.info["mu_lower"], r.info["mu_pyramid"]
+    assert r.status == "bracket" and r.info["facets"] == k
+    assert r.info["bracket_bound"] == pytest.approx(bound(k), rel=1e-15)
+    assert 0.0 < lo <= r.mu_min <= up * (1 + 1e-12)
+    assert up / lo <= bound(k) * (1 + RATIO_SLACK)
+
+
+def test_lp_pyramid_is_for_three_dimensions_only():
+    est = estimator("lp_pyramid")
+    assert est.dimensions == (3,) and est.params.facets == 16
+    with pytest.raises(ValueError, match=r"'lp_pyramid' solves d in \(3,\), not a 2D network"):
+        from packing_factory import network, two_disk_cell
+        est.mu_min(network(two_disk_cell(0.3), 2))
+    for bad in (2, 0, 1025):
+        with pytest.raises(ValueError):
+            estimator("lp_pyramid", facets=bad)
+
+
+def test_lp_pyramid_compressed_fcc_is_exactly_frictionless():
+    """G(0) = 0: normal forces alone balance the crystal; mu_min = 0 is then
+    exact (a frictionless certificate), so the status is optimal, not a bracket."""
+    net = ContactNetwork.from_packing(fcc_packing(2), 3)
+    r = estimator("lp_pyramid", facets=4).mu_min(net)
+    assert r.status == "optimal" and r.mu_min == 0.0 and r.info["mu_lower"] == 0.0
+    assert np.all(r.f_t == 0.0)
+    assert_certificate(net, r, 0.0)
+
+
+@pytest.mark.parametrize("k", [3, 4, 8, 16])
+@pytest.mark.parametrize("theta", [0.1, 0.7])
+def test_lp_pyramid_brackets_the_zigzag(theta, k):
+    """The chain's forces are unique up to scale, so the certificate is the
+    compression itself: its Euclidean ratio is tan(theta) (1e-8: the LP's
+    feasibility tolerance 1e-10 on forces of mean 1, and rtol), whatever K;
+    the bracket's ends enclose it and obey the ratio bound."""
+    net = chain(theta)
+    r = estimator("lp_pyramid", facets=k).mu_min(net)
+    assert_bracket(r, k)
+    assert r.mu_min == pytest.approx(math.tan(theta), rel=1e-8)
+    assert r.info["mu_lower"] <= math.tan(theta) * (1 + 1e-12)
+    assert_certificate(net, r, r.mu_min)
+
+
+def test_lp_pyramid_the_broken_chain_is_infeasible():
+    r = estimator("lp_pyramid").mu_min(broken_chain())
+    assert r.status == "infeasible" and r.mu_min == math.inf
+
+
+@pytest.fixture(scope="module")
+def socp_random():
+    return {seed: estimator("socp").mu_min(random_network(seed)) for seed in (0, 1, 2)}
+
+
+@pytest.mark.parametrize("k", [4, 8, 16, 64])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_lp_pyramid_bracket_contains_socp_and_narrows_as_one_over_cos(socp_random, seed, k):
+    """On generic networks (mu_min 1.7, 2.3 and 8.1): socp's exact value lies
+    in the bracket and the bracket's width obeys 1/cos(pi/K) (1.414 at K = 4,
+    1.0012 at K = 64).  mu_lower is a proof (<= the true value) and socp's a
+    certificate (>= it), so mu_lower <= socp needs only the LP's tolerance
+    (1e-8 relative); socp <= lp's certificate needs socp's own bisection
+    gap (rtol 1e-8; measured 1e-8 on seed 2) to be small against the
+    bracket (7.5e-5 relative at K = 256, larger below)."""
+    net = random_network(seed)
+    r = estimator("lp_pyramid", facets=k).mu_min(net)
+    assert_bracket(r, k)
+    assert_certificate(net, r, r.mu_min)
+    exact = socp_random[seed]
+    assert exact.status == "optimal"
+    assert r.info["mu_lower"] <= exact.mu_min * (1 + 1e-8)
+    assert exact.mu_min <= r.mu_min * (1 + 1e-8)
+
+
+def test_lp_pyramid_methods_agree_and_the_slope_is_the_finite_difference():
+    """newton and bisection find the same pyramid optimum m* (to rtol, 1e-8,
+    each), bisection with more LPs; and the envelope-theorem slope -D of the
+    pyramid LP below m* matches a forward difference of G (rel 1e-4, the
+    2D edge model's tolerance: step 1e-7 against G's curvature)."""
+    from framework.physics.balance import balance_problem
+    from plugins.stability.cone_lp import PyramidConeModel
+
+    net = random_network(1)
+    a = estimator("lp_pyramid", facets=8).mu_min(net)
+    b = estimator("lp_pyramid", facets=8, method="bisection").mu_min(net)
+    assert a.info["mu_pyramid"] == pytest.approx(b.info["mu_pyramid"], rel=2e-8)
+    assert b.info["lp_solves"] > a.info["lp_solves"]
+    model = PyramidConeModel(balance_problem(net), 1e-10, 8)
+    phi_star = math.atan(a.info["mu_pyramid"])
+    for phi in (0.3 * phi_star, 0.9 * phi_star):
+        s, t = model.solve(phi), model.solve(phi + 1e-7)
+        assert s.value > 1e-6
+        assert (t.value - s.value) / 1e-7 == pytest.approx(-s.descent, rel=1e-4)
+    above = model.solve(1.001 * phi_star)
+    assert above.value <= 1e-10
+    f = model.clean(above.forces, 1e-9)
+    assert model.angle(f) <= 1.001 * phi_star * (1 + 1e-6)
+
+
+def test_a_capped_warm_simplex_is_redone_by_interior_point():
+    """A solve that hits the simplex iteration cap (forced here with a cap of
+    1) is redone from no basis by IPM with crossover and gives the same G
+    (1e-9 absolute: two HiGHS optima at feasibility tolerance 1e-10, forces
+    of mean 1) and the same slope (1e-6 relative: duals of the same vertex or
+    of an equivalent one)."""
+    from framework.physics.balance import balance_problem
+    from plugins.stability.cone_lp import PyramidConeModel
+
+    prob = balance_problem(random_network(1))
+    free, capped = PyramidConeModel(prob, 1e-10, 8), PyramidConeModel(prob, 1e-10, 8)
+    capped._h.setOptionValue("simplex_iteration_limit", 1)
+    for phi in (0.5, 1.0):
+        a, b = free.solve(phi), capped.solve(phi)
+        assert b.value == pytest.approx(a.value, abs=1e-9)
+        assert b.descent == pytest.approx(a.descent, rel=1e-6)
+    assert free.n_capped == 0 and capped.n_capped == 2 and capped.n_ipm == 2
