@@ -129,3 +129,25 @@ def test_finite_rate_compression_of_spheres_ends_jammed_coulomb_and_balanced():
         assert np.all(np.linalg.norm(cf["f_t"], axis=1) <= 0.1 * cf["f_n"] * (1 + 1e-12) + 1e-14)
         net = ContactNetwork.from_packing(p, law.min_contacts_in(3))
         assert np.abs(net_force_torque(p, cf)[net.alive]).max() <= 1.0001e-5 * math.sqrt(2 * p.energy / p.n) + 1e-15
+
+
+def test_a_fit_to_a_sphere_ensemble_is_refused_by_name_not_counted_as_disks(db_url, write_yaml):
+    store = Store(db_url)
+    run_experiment(load(write_yaml(f"""
+        name: spheres_for_fit
+        kind: jamming_ensemble
+        d: 3
+        n: {N}
+        mu: [1.0]
+        trials: 1
+        contact_law: cundall_strack
+        enumerator: {{name: jamming, params: {{phi_start: 0.45}}}}
+        """, "s.yaml")), store, progress=False)
+    fit = load(write_yaml(f"""
+        name: fit_spheres
+        kind: probability_fit
+        ensemble: {{experiment: spheres_for_fit, n: {N}}}
+        model: {{name: power_series, params: {{c_m: unity, counting: backbone}}}}
+        """, "f.yaml"))
+    with pytest.raises(ConfigError, match="spheres_for_fit.*d = 3"):
+        run_experiment(fit, store, progress=False)

@@ -66,6 +66,10 @@ def ensemble_samples(store, ref: EnsembleRef):
     exp = store.find_experiment(ref.experiment)
     if exp is None:
         raise ConfigError("<config>", [f"experiment {ref.experiment!r} is not in the database; run it first"])
+    if (exp.config or {}).get("d", 2) != 2:
+        # the model's counting (N_c^0 = 2N' - 1, m_max) and the histograms are those of disks
+        raise ConfigError("<config>", [f"experiment {ref.experiment!r} holds spheres (d = {exp.config['d']}); the "
+                                       "power-series model and its histograms count disks (d = 2) only so far"])
     with store.sessions() as s:
         rows = list(s.execute(
             select(PackingRow.mu, PackingRow.saddle_order, PackingRow.z, PackingRow.n_prime)
