@@ -138,7 +138,7 @@ def test_a_fit_to_a_sphere_ensemble_is_refused_by_name_not_counted_as_disks(db_u
         kind: jamming_ensemble
         d: 3
         n: {N}
-        mu: [1.0]
+        mu: [0.001, 0.1, 10.0]
         trials: 1
         contact_law: cundall_strack
         enumerator: {{name: jamming, params: {{phi_start: 0.45}}}}
@@ -151,3 +151,7 @@ def test_a_fit_to_a_sphere_ensemble_is_refused_by_name_not_counted_as_disks(db_u
         """, "f.yaml"))
     with pytest.raises(ConfigError, match="spheres_for_fit.*d = 3"):
         run_experiment(fit, store, progress=False)
+    # mu* needs only <z(mu)>, which means the same in 3D: the crossover kind reads spheres
+    cross = load(write_yaml("name: cross\nkind: crossover\nensembles: [spheres_for_fit]\nresamples: 20\n", "c.yaml"))
+    exp = run_experiment(cross, store, progress=False)
+    assert any(o.observable == "mu_star" for o in store.observables(exp.id))

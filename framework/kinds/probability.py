@@ -61,15 +61,21 @@ class EnsembleRef(ConfigModel):
     mu_max: float = Field(float("inf"), ge=0, json_schema_extra=INF_OK, description="use only mu <= this (inf: all)")
 
 
+def require_disks(store, ref: EnsembleRef) -> None:
+    """The power-series model's counting (N_c^0 = 2N' - 1, m_max) and its
+    histograms are those of disks: a sphere ensemble is refused by name
+    rather than counted as disks."""
+    exp = store.find_experiment(ref.experiment)
+    if exp is not None and (exp.config or {}).get("d", 2) != 2:
+        raise ConfigError("<config>", [f"experiment {ref.experiment!r} holds spheres (d = {exp.config['d']}); the "
+                                       "power-series model and its histograms count disks (d = 2) only so far"])
+
+
 def ensemble_samples(store, ref: EnsembleRef):
     """(mu, m, z, n_prime) arrays of the jammed packings of an ensemble at N."""
     exp = store.find_experiment(ref.experiment)
     if exp is None:
         raise ConfigError("<config>", [f"experiment {ref.experiment!r} is not in the database; run it first"])
-    if (exp.config or {}).get("d", 2) != 2:
-        # the model's counting (N_c^0 = 2N' - 1, m_max) and the histograms are those of disks
-        raise ConfigError("<config>", [f"experiment {ref.experiment!r} holds spheres (d = {exp.config['d']}); the "
-                                       "power-series model and its histograms count disks (d = 2) only so far"])
     with store.sessions() as s:
         rows = list(s.execute(
             select(PackingRow.mu, PackingRow.saddle_order, PackingRow.z, PackingRow.n_prime)
@@ -123,6 +129,7 @@ class ProbabilityFit(ExperimentKind):
         ``outside_model: error`` every packing lies inside the model's range."""
         from framework.plugins import default_registry
 
+        require_disks(store, cfg.ensemble)
         mu, m, _, n_prime = ensemble_samples(store, cfg.ensemble)
         if cfg.outside_model == "error":
             inside, report = model_samples(cfg.model.create("probability", default_registry()), mu, m, n_prime,
@@ -249,6 +256,7 @@ class ZPrediction(ExperimentKind):
         for f in cfg.fits:
             stored_fit(store, f)
         for e in cfg.ensembles:
+            require_disks(store, e)
             ensemble_samples(store, e)
 
     def units(self, cfg, store):
