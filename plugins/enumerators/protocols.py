@@ -87,33 +87,14 @@ from pydantic import Field, model_validator
 
 from framework.interfaces import EnumerationTask
 from framework.jit import bind
-from framework.physics.packing import Packing, wrap
+from framework.physics.packing import Packing, box_for_fraction, wrap
 from framework.plugins import hookimpl
 from plugins.enumerators.compression_dynamics import (DT, GAMMA, INTERVAL, MAX_STEPS, OVERFLOW, PHI_STOP_MAX, RATE,
                                                       T_BATH, dynamics, dynamics_rot, moment_of_inertia,
                                                       thermal_start, volume_fraction)
-from plugins.enumerators.jamming import STATUS, Jamming, JammingParams, jam_floor, jam_frictional
+from plugins.enumerators.jamming import STATUS, Jamming, JammingParams, initial_state, jam_floor, jam_frictional
 
 PHI_MAX_REACHED, START_NOT_RELAXED, CAPACITY_EXCEEDED = "phi_max_reached", "start_not_relaxed", "capacity_exceeded"
-
-
-def scene_dimension(task: EnumerationTask) -> int:
-    """d of the task's scene (:attr:`EnumerationTask.d`: disks 2, spheres 3)."""
-    return int(task.d)
-
-
-def cell_for_fraction(diameters: np.ndarray, phi: float, dim: int) -> np.ndarray:
-    """Sides of the cubic periodic cell in which balls of ``diameters`` fill ``phi``."""
-    unit = math.pi ** (dim / 2) / math.gamma(dim / 2 + 1)
-    side = (unit * np.sum((0.5 * np.asarray(diameters)) ** dim) / phi) ** (1.0 / dim)
-    return np.full(dim, side, dtype=np.float64)
-
-
-def initial_state(n: int, diameters: np.ndarray, phi: float, dim: int, rng: np.random.Generator):
-    """Uniform random positions in the cubic periodic cell of volume
-    fraction ``phi`` (in 2D the same draws as ``jamming``'s)."""
-    box = cell_for_fraction(diameters, phi, dim)
-    return rng.random((n, dim)) * box, box
 
 
 class CompressionRateParams(JammingParams):
@@ -162,11 +143,11 @@ class CompressionRate(Jamming):
         """What every trial of ``task`` shares: the law that serves it, its
         force kernel and parameters, the minimizer's relax, and the bound
         dynamics, relaxation and final search."""
-        dim = scene_dimension(task)
+        dim = int(task.d)
         law = task.law.uses()
         relax, mp = task.minimizer.kernel(law) if dim == 2 else task.minimizer.kernel(law, dim=dim)
         # the law chooses its pair search for the densest cell a trial can reach, as jamming does
-        fk, lp = law.force_kernel(task.n, cell_for_fraction(task.diameters, 0.95, dim), task.diameters)
+        fk, lp = law.force_kernel(task.n, box_for_fraction(task.diameters, 0.95, dim), task.diameters)
         rot = law.needs_rotation
         bound = (bind(dynamics_rot if rot else dynamics, fk), bind(relax, fk),
                  bind(jam_frictional if rot else jam_floor, relax, fk))
@@ -177,7 +158,7 @@ class CompressionRate(Jamming):
         law, fk, lp, mp, (dyn, relax, search), mu, dim = kernels or self.kernels(task)
         n, diam = task.n, task.diameters
         rot = law.needs_rotation
-        pos, box = initial_state(n, diam, p.phi_start, dim, rng)
+        pos, box = initial_state(n, diam, p.phi_start, rng, dim)   # jamming's: the same start states
         vel = np.zeros_like(pos)
         r = 1 if dim == 2 else dim            # rotational degrees of freedom per particle
         theta = (np.zeros(n) if r == 1 else np.zeros((n, r))) if rot else np.zeros((n, 0))
