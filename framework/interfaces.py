@@ -18,7 +18,7 @@ from typing import Any, ClassVar, Iterator, Mapping, Sequence
 import numpy as np
 from pydantic import BaseModel, ConfigDict
 
-from framework.physics.packing import ContactNetwork, Packing, check_dimension, rattler_threshold
+from framework.physics.packing import ContactNetwork, Packing, check_dimension, isostatic_contacts, rattler_threshold
 
 KINDS = ("contact_law", "minimizer", "enumerator", "stability", "probability")
 
@@ -371,19 +371,23 @@ class FitResult:
 
 
 class ProbabilityModel(Plugin):
-    """P(m | mu) of the saddle order m of N-disk packings, m = 0..N/2 - 1.
+    """P(m | mu) of the saddle order m of N-particle packings, m = 0..m_max(N).
 
-    Contract:
+    Contract (every method takes the dimension ``d`` of the scene, 2 for
+    disks or 3 for spheres, default 2; the experiment kinds pass the
+    ensemble's):
 
-    * A model counts the saddle order on s disks: all N (the paper as
+    * A model counts the saddle order on s particles: all N (the paper as
       written, ``counts_backbone = False``) or each packing's own N'
-      non-rattlers (``counts_backbone = True``).  Then N_c^0 = 2s - 1,
-      m_max(s) = floor((s - 1)/2) (:func:`framework.physics.histograms.counted_range`)
-      and a packing's contact number is z = 2 (2s - 1 - m) / s.
-    * ``probabilities(mu, n, n_prime)`` has shape ``(len(mu), N/2)``: row i is
+      non-rattlers (``counts_backbone = True``).  Then
+      N_c^0(s) = d s - (d - 1) and m_max(s) = floor((s - 1)/2) in 2D,
+      s - 2 in 3D (:func:`framework.physics.histograms.counted_range`), and a
+      packing's contact number is z = 2 (N_c^0(s) - m) / s.
+    * ``probabilities(mu, n, n_prime, d)`` has shape
+      ``(len(mu), m_max(N) + 1)`` (N/2 columns in 2D, N - 1 in 3D): row i is
       P(m | mu[i], N, N'[i]) with zeros above m_max(s); rows sum to one.
       ``n_prime`` is a scalar, one entry per mu, or ``None`` (N' = N).
-    * ``fit(mu, counts, n, n_prime)`` takes histograms with one row per
+    * ``fit(mu, counts, n, n_prime, d)`` takes histograms with one row per
       (mu, N') (:func:`framework.physics.histograms.backbone_histograms`).
     """
 
@@ -395,54 +399,55 @@ class ProbabilityModel(Plugin):
         return False
 
     def counted_sizes(self, n: int, n_prime) -> np.ndarray:
-        """The number of disks s that m is counted on, per entry of ``n_prime``."""
+        """The number of particles s that m is counted on, per entry of ``n_prime``."""
         n_prime = np.atleast_1d(np.asarray(n_prime, dtype=np.int64))
         return n_prime.copy() if self.counts_backbone else np.full(n_prime.shape, int(n), dtype=np.int64)
 
     @abstractmethod
-    def probabilities(self, mu: np.ndarray, n: int, n_prime=None) -> np.ndarray:
-        """Array of shape (len(mu), N/2), rows summing to one."""
+    def probabilities(self, mu: np.ndarray, n: int, n_prime=None, d: int = 2) -> np.ndarray:
+        """Array of shape (len(mu), m_max(N) + 1), rows summing to one."""
 
-    def mean_m(self, mu: np.ndarray, n: int, n_prime=None) -> np.ndarray:
-        p = self.probabilities(np.atleast_1d(np.asarray(mu, dtype=float)), n, n_prime)
+    def mean_m(self, mu: np.ndarray, n: int, n_prime=None, d: int = 2) -> np.ndarray:
+        p = self.probabilities(np.atleast_1d(np.asarray(mu, dtype=float)), n, n_prime, d=d)
         return p @ np.arange(p.shape[1], dtype=float)
 
-    def mixed_probabilities(self, mu: np.ndarray, n: int, backbone=None) -> np.ndarray:
+    def mixed_probabilities(self, mu: np.ndarray, n: int, backbone=None, d: int = 2) -> np.ndarray:
         """P(m | mu, N) = sum_N' P(N' | mu) P(m | mu, N, N'): what an ensemble's
-        histogram at mu shows, shape (len(mu), N/2).  ``backbone`` is a
+        histogram at mu shows, shape (len(mu), m_max(N) + 1).  ``backbone`` is a
         :class:`framework.physics.histograms.BackboneSizes` at the same N and mu
         (``None``: N' = N); a model counting on all N needs none."""
         mu = np.atleast_1d(np.asarray(mu, dtype=float))
         if not self.counts_backbone or backbone is None:
-            return self.probabilities(mu, n)
-        out = np.zeros((mu.size, int(n) // 2))
+            return self.probabilities(mu, n, d=d)
+        out = None
         for s, w, rows in _backbone_terms(backbone, mu, n):
-            out[rows] += w[rows, None] * self.probabilities(mu[rows], n, int(s))
+            p = self.probabilities(mu[rows], n, int(s), d=d)
+            if out is None:
+                out = np.zeros((mu.size, p.shape[1]))
+            out[rows] += w[rows, None] * p
         return out / out.sum(axis=1, keepdims=True)
 
-    def mean_z(self, mu: np.ndarray, n: int, backbone=None) -> np.ndarray:
-        """Predicted mean contact number <z(mu)> of N-disk packings.
+    def mean_z(self, mu: np.ndarray, n: int, backbone=None, d: int = 2) -> np.ndarray:
+        """Predicted mean contact number <z(mu)> of N-particle packings.
 
-        Counting on all N: <z> = 2 (2N - 1 - <m>) / N (``backbone`` is not
-        needed and must be ``None``).  Counting on N': <z> = sum_N' P(N' | mu)
-        2 (2N' - 1 - <m>_N') / N', with P(N' | mu) the
-        :class:`framework.physics.histograms.BackboneSizes` ``backbone`` (its mu must
-        equal ``mu``); ``None`` means N' = N.
+        Counting on all N: <z> = 2 (N_c^0(N) - <m>) / N (2N - 1 in 2D,
+        3N - 2 in 3D; ``backbone`` is not needed and must be ``None``).
+        Counting on N': <z> = sum_N' P(N' | mu) 2 (N_c^0(N') - <m>_N') / N',
+        with P(N' | mu) the :class:`framework.physics.histograms.BackboneSizes`
+        ``backbone`` (its mu must equal ``mu``); ``None`` means N' = N.
         """
         mu = np.atleast_1d(np.asarray(mu, dtype=float))
-        if not self.counts_backbone:
-            if backbone is not None:
-                raise ValueError("this model counts m on all N disks: a backbone distribution does not enter")
-            return 2.0 * ((2 * n - 1) - self.mean_m(mu, n)) / n
+        if not self.counts_backbone and backbone is not None:
+            raise ValueError("this model counts m on all N disks: a backbone distribution does not enter")
         if backbone is None:
-            return 2.0 * ((2 * n - 1) - self.mean_m(mu, n)) / n
+            return 2.0 * (isostatic_contacts(n, d) - self.mean_m(mu, n, d=d)) / n
         out = np.zeros(mu.size)
         for s, w, rows in _backbone_terms(backbone, mu, n):
-            out[rows] += w[rows] * 2.0 * ((2 * s - 1) - self.mean_m(mu[rows], n, int(s))) / s
+            out[rows] += w[rows] * 2.0 * (isostatic_contacts(s, d) - self.mean_m(mu[rows], n, int(s), d=d)) / s
         return out / backbone.pmf.sum(axis=1)
 
     @abstractmethod
-    def fit(self, mu: np.ndarray, counts: np.ndarray, n: int, n_prime=None) -> FitResult:
+    def fit(self, mu: np.ndarray, counts: np.ndarray, n: int, n_prime=None, d: int = 2) -> FitResult:
         """Fit free parameters to histograms ``counts[i, m]`` at ``(mu[i], n_prime[i])``."""
 
     def with_fit(self, result: FitResult) -> "ProbabilityModel":

@@ -189,10 +189,13 @@ def ensemble_pm(store, experiment, cfg, path, n: int | None = None):
         if n not in ns:
             raise ValueError(f"experiment {experiment.name!r} has P_m at N in {ns}, not at N = {n}")
         ns = [n]
+    from framework.physics.histograms import counted_range
+
+    d = int((experiment.config or {}).get("d", 2))
     fig, axes = _panels(max(len(ns), 1), 4.6, 4.2)
     axes = list(np.atleast_1d(axes))
     for ax, n_ in zip(axes, ns):
-        width = n_ // 2                      # m = 0 .. N/2 - 1
+        width = counted_range(n_, d)[1] + 1  # m = 0 .. m_max(N): N/2 - 1 in 2D, N - 2 in 3D
         for (nn, m), pts in sorted(series.items()):
             if nn != n_:
                 continue
@@ -216,10 +219,11 @@ def ensemble_pm(store, experiment, cfg, path, n: int | None = None):
 
 
 def _fit_curves(store, fit_name, grid, n):
-    """(model, fit row, BackboneSizes or None, label) of a stored fit, the backbone
-    on ``grid`` at ``n`` from the fitted ensemble's rattler fraction."""
+    """(model, fit row, BackboneSizes or None, label, d) of a stored fit, the
+    backbone on ``grid`` at ``n`` from the fitted ensemble's rattler fraction,
+    and the dimension the fit counted in."""
     from framework.physics.histograms import rattler_fraction_backbone
-    from framework.kinds.probability import fitted_model
+    from framework.kinds.probability import fit_dimension, fitted_model
     from framework.plugins import default_registry
 
     model, row = fitted_model(store, fit_name, default_registry())
@@ -227,8 +231,9 @@ def _fit_curves(store, fit_name, grid, n):
     if model.counts_backbone:
         backbone = rattler_fraction_backbone(row.info["backbone"], grid, n)
     params = row.model_params
-    label = f"{fit_name} ({params.get('c_m', '')}, {params.get('counting', 'all')})"
-    return model, row, backbone, label
+    d = fit_dimension(row)
+    label = f"{fit_name} ({params.get('c_m', '')}, {params.get('counting', 'all')}" + (", 3D)" if d == 3 else ")")
+    return model, row, backbone, label, d
 
 
 def _m_color(m: int, width: int):
@@ -265,8 +270,8 @@ def model_pm(store, experiment, cfg, path):
     mu = np.logspace(-5, 2, 400)
 
     n = stored_fit(store, experiment.name).n
-    model, row, backbone, label = _fit_curves(store, experiment.name, mu, n)
-    p = model.mixed_probabilities(mu, n, backbone)
+    model, row, backbone, label, d = _fit_curves(store, experiment.name, mu, n)
+    p = model.mixed_probabilities(mu, n, backbone, d=d)
     fig, ax = figure(5.6, 4.0)
     for m in range(p.shape[1]):
         ax.plot(mu, p[:, m], color=_m_color(m, p.shape[1]), lw=1.2)
@@ -287,14 +292,16 @@ def _fmt_params(d):
 def measured_pm(store, fit_names, ensemble, path):
     """Fig. 4b: measured P_m(mu) (symbols) with one panel per stored fit (lines),
     so the countings sit side by side."""
-    from framework.physics.histograms import saddle_order_histograms
-    from framework.kinds.probability import ensemble_samples
+    from framework.physics.histograms import counted_range, saddle_order_histograms
+    from framework.kinds.probability import ensemble_dimension, ensemble_samples
 
     n = ensemble.n
+    d = ensemble_dimension(store, ensemble)
+    m_max = counted_range(n, d)[1]              # N/2 - 1 in 2D, N - 2 in 3D
     mu_s, m_s, _, _ = ensemble_samples(store, ensemble)
-    inside = (m_s >= 0) & (m_s <= n // 2 - 1)   # the widest range of any counting
-    left_out = (int(np.sum(m_s < 0)), int(np.sum(m_s > n // 2 - 1)), int(m_s.size))
-    mu_u, counts = saddle_order_histograms(mu_s[inside], m_s[inside], n)
+    inside = (m_s >= 0) & (m_s <= m_max)        # the widest range of any counting
+    left_out = (int(np.sum(m_s < 0)), int(np.sum(m_s > m_max)), int(m_s.size))
+    mu_u, counts = saddle_order_histograms(mu_s[inside], m_s[inside], n, d)
     tot = counts.sum(axis=1, keepdims=True)
     p = counts / np.maximum(tot, 1)
     err = np.sqrt(p * (1 - p) / np.maximum(tot, 1))
@@ -313,8 +320,8 @@ def measured_pm(store, fit_names, ensemble, path):
                 continue
             ax.errorbar(mu_u[ok], p[ok, m], yerr=err[ok, m], fmt=PM_MARKERS[m % len(PM_MARKERS)], ms=3, mfc="none",
                         color=_m_color(m, counts.shape[1]), label=f"m = {m}")
-        model, row, backbone, label = _fit_curves(store, name, grid, n)
-        curves = model.mixed_probabilities(grid, n, backbone)
+        model, row, backbone, label, d_fit = _fit_curves(store, name, grid, n)
+        curves = model.mixed_probabilities(grid, n, backbone, d=d_fit)
         for m in range(curves.shape[1]):
             ax.plot(grid, curves[:, m], "-", color=_m_color(m, curves.shape[1]), lw=1)
         ax.set_xscale("log")
@@ -327,8 +334,8 @@ def measured_pm(store, fit_names, ensemble, path):
     axes[0].legend(fontsize=5, ncol=2)
     hyper, above, total = left_out
     fig.suptitle(rf"Measured $P_m$ normalised at each $\mu$ over the jammed packings with "
-                 rf"$0 \leq m \leq N/2 - 1 = {n // 2 - 1}$: left out {hyper} hyperstatic ($m < 0$)"
-                 + (f" and {above} with m > {n // 2 - 1}" if above else "") + f" of {total}"
+                 rf"$0 \leq m \leq m_{{max}}(N) = {m_max}$ ({d}D): left out {hyper} hyperstatic ($m < 0$)"
+                 + (f" and {above} with m > {m_max}" if above else "") + f" of {total}"
                  "\n(the P_m figure of the ensemble itself counts every jammed packing, m < 0 too)", fontsize=9)
     return save(fig, path)
 
@@ -373,9 +380,9 @@ def z_of_mu(store, experiment, cfg, path):
     n0 = None
     for j, fit in enumerate(cfg.fits):
         for k, n in enumerate(ns):
-            model, row, backbone, label = _fit_curves(store, fit, grid, n)
+            model, row, backbone, label, d = _fit_curves(store, fit, grid, n)
             n0 = row.n if backbone is not None else n0
-            ax.plot(grid, model.mean_z(grid, n, backbone), styles[j % 4], color=f"C{k}", lw=1,
+            ax.plot(grid, model.mean_z(grid, n, backbone, d=d), styles[j % 4], color=f"C{k}", lw=1,
                     label=label if k == 0 else None)
             if (fit, n, "measured") in pred:
                 pts = sorted((p["mu"], v) for p, v, _ in pred[(fit, n, "measured")])

@@ -131,7 +131,7 @@ def test_finite_rate_compression_of_spheres_ends_jammed_coulomb_and_balanced():
         assert np.abs(net_force_torque(p, cf)[net.alive]).max() <= 1.0001e-5 * math.sqrt(2 * p.energy / p.n) + 1e-15
 
 
-def test_a_fit_to_a_sphere_ensemble_is_refused_by_name_not_counted_as_disks(db_url, write_yaml):
+def test_the_power_series_fits_and_predicts_a_sphere_ensemble_with_the_3d_counting(db_url, write_yaml):
     store = Store(db_url)
     run_experiment(load(write_yaml(f"""
         name: spheres_for_fit
@@ -139,18 +139,42 @@ def test_a_fit_to_a_sphere_ensemble_is_refused_by_name_not_counted_as_disks(db_u
         d: 3
         n: {N}
         mu: [0.001, 0.1, 10.0]
-        trials: 1
+        trials: 2
         contact_law: cundall_strack
         enumerator: {{name: jamming, params: {{phi_start: 0.45}}}}
         """, "s.yaml")), store, progress=False)
-    fit = load(write_yaml(f"""
+    exp = run_experiment(load(write_yaml(f"""
         name: fit_spheres
         kind: probability_fit
         ensemble: {{experiment: spheres_for_fit, n: {N}}}
         model: {{name: power_series, params: {{c_m: unity, counting: backbone}}}}
-        """, "f.yaml"))
-    with pytest.raises(ConfigError, match="spheres_for_fit.*d = 3"):
-        run_experiment(fit, store, progress=False)
+        """, "f.yaml")), store, progress=False)
+    from framework.kinds.probability import stored_fit
+
+    fit = stored_fit(store, "fit_spheres")
+    assert fit.info["d"] == 3 and fit.info["n_c0"] == "3N' - 2" and fit.info["m_max"] == "N' - 2"
+    used = fit.info["packings_used"]
+    packings = [r for r in store.packings(store.find_experiment("spheres_for_fit").id) if r.status == "jammed"]
+    # every packing inside 0..N' - 2 is used (3D m_max, not the disks' (N' - 1)/2)
+    assert used == sum(0 <= r.saddle_order <= r.n_prime - 2 for r in packings)
+    assert any(r.saddle_order > (r.n_prime - 1) // 2 for r in packings if r.mu == 10.0)  # beyond the 2D range
+    pred = run_experiment(load(write_yaml(f"""
+        name: predict_spheres
+        kind: z_prediction
+        fits: [fit_spheres]
+        ensembles: [{{experiment: spheres_for_fit, n: {N}}}]
+        backbone_inputs: [measured]
+        """, "p.yaml")), store, progress=False)
+    z_pred = {o.parameters: o.value for o in store.observables(pred.id) if o.observable == "z_predicted"}
+    assert len(z_pred) == 3 and all(3.9 < v < 6.0 for v in z_pred.values())   # between z = 4 and 2(3N' - 2)/N'
+    # a 3D fit does not predict disks
+    run_experiment(load(write_yaml("name: disks\nkind: jamming_ensemble\nn: 6\nmu: [0.1]\ntrials: 1\n"
+                                   "contact_law: cundall_strack\n", "d.yaml")), store, progress=False)
+    with pytest.raises(ConfigError, match="2D packings but fit.*3D"):
+        run_experiment(load(write_yaml("name: wrong\nkind: z_prediction\nfits: [fit_spheres]\n"
+                                       "ensembles: [{experiment: disks, n: 6}]\n", "w.yaml")), store,
+                       progress=False)
+    assert store.find_experiment("wrong") is None                                # nothing half-written
     # mu* needs only <z(mu)>, which means the same in 3D: the crossover kind reads spheres
     cross = load(write_yaml("name: cross\nkind: crossover\nensembles: [spheres_for_fit]\nresamples: 20\n", "c.yaml"))
     exp = run_experiment(cross, store, progress=False)

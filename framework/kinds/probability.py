@@ -31,6 +31,12 @@ measured value compared is, by ``z_measure``:
   m = 2N' - 1 - N_c saturates near (N' - 1)/2 rather than N/2 - 1, so this
   comparison exposes what a count on N instead of N' misses.
 
+Dimension: the counting is that of the ensemble's scene (``d`` of its
+configuration: N_c^0 = 2N' - 1 for disks, 3N' - 2 for spheres, with
+m_max = floor((N' - 1)/2) and N' - 2; the formulas above in 2D).  A fit
+records the d it counted in, and ``z_prediction`` refuses to predict an
+ensemble of another dimension from it.
+
 Residuals (measured - predicted) are stored per (model, N, mu, input); the
 summary gives mean and max |residual| and the fraction within two standard
 errors of the measured mean.
@@ -46,6 +52,7 @@ from sqlalchemy import select
 from framework import plotting
 from framework.config import INF_OK, LIST_MAX, N_MAX, NAME_MAX, ConfigError, ConfigModel, ExperimentConfig, PluginRef
 from framework.experiments import ExperimentKind, Unit
+from framework.physics.packing import isostatic_contacts
 from framework.physics.histograms import (backbone_histograms, backbone_summary, measured_backbone, outside_counting,
                                   rattler_fraction_backbone)
 from framework.interfaces import FitResult
@@ -61,14 +68,14 @@ class EnsembleRef(ConfigModel):
     mu_max: float = Field(float("inf"), ge=0, json_schema_extra=INF_OK, description="use only mu <= this (inf: all)")
 
 
-def require_disks(store, ref: EnsembleRef) -> None:
-    """The power-series model's counting (N_c^0 = 2N' - 1, m_max) and its
-    histograms are those of disks: a sphere ensemble is refused by name
-    rather than counted as disks."""
+def ensemble_dimension(store, ref: EnsembleRef) -> int:
+    """The dimension d of a stored ensemble's scene (2: disks, 3: spheres),
+    which sets the counting of its saddle orders (N_c^0 = d N' - (d - 1),
+    m_max); an ensemble stored before d was a field holds disks."""
     exp = store.find_experiment(ref.experiment)
-    if exp is not None and (exp.config or {}).get("d", 2) != 2:
-        raise ConfigError("<config>", [f"experiment {ref.experiment!r} holds spheres (d = {exp.config['d']}); the "
-                                       "power-series model and its histograms count disks (d = 2) only so far"])
+    if exp is None:
+        raise ConfigError("<config>", [f"experiment {ref.experiment!r} is not in the database; run it first"])
+    return int((exp.config or {}).get("d", 2))
 
 
 def ensemble_samples(store, ref: EnsembleRef):
@@ -88,16 +95,18 @@ def ensemble_samples(store, ref: EnsembleRef):
     return a[:, 0], a[:, 1].astype(int), a[:, 2], a[:, 3].astype(int)
 
 
-def model_samples(model, mu, m, n_prime, n):
+def model_samples(model, mu, m, n_prime, n, d: int = 2):
     """Split an ensemble's packings into those the model describes and the rest.
 
     Returns ``(inside mask, outside report)``: a packing is outside when its
-    m is below 0 (hyperstatic) or above m_max of the model's counted size, or
-    its backbone has fewer than 2 disks.  The report counts them per mu (JSON-ready).
+    m is below 0 (hyperstatic) or above m_max of the model's counted size in
+    dimension ``d`` (in 3D a backbone with free spins can exceed it), or its
+    backbone has fewer than 2 particles.  The report counts them per mu
+    (JSON-ready).
     """
     tiny = n_prime < 2
     sizes = model.counted_sizes(n, np.where(tiny, 2, n_prime))
-    outside = outside_counting(m, sizes) | tiny
+    outside = outside_counting(m, sizes, d) | tiny
     report = {"hyperstatic": int(np.sum(m < 0)), "above_m_max": int(np.sum(outside & (m >= 0) & ~tiny)),
               "no_backbone": int(np.sum(tiny)), "per_mu": []}
     for x in np.unique(mu):
@@ -129,11 +138,11 @@ class ProbabilityFit(ExperimentKind):
         ``outside_model: error`` every packing lies inside the model's range."""
         from framework.plugins import default_registry
 
-        require_disks(store, cfg.ensemble)
+        d = ensemble_dimension(store, cfg.ensemble)
         mu, m, _, n_prime = ensemble_samples(store, cfg.ensemble)
         if cfg.outside_model == "error":
             inside, report = model_samples(cfg.model.create("probability", default_registry()), mu, m, n_prime,
-                                           cfg.ensemble.n)
+                                           cfg.ensemble.n, d)
             if not inside.all():
                 raise ConfigError("<config>", [f"{int((~inside).sum())} packings lie outside the model's range "
                                                f"(hyperstatic {report['hyperstatic']}, above m_max "
@@ -141,19 +150,21 @@ class ProbabilityFit(ExperimentKind):
 
     def units(self, cfg, store):
         mu, m, _, n_prime = ensemble_samples(store, cfg.ensemble)
-        return [Unit("fit", cfg.seed, {"mu": mu, "m": m, "n_prime": n_prime})]
+        return [Unit("fit", cfg.seed, {"mu": mu, "m": m, "n_prime": n_prime,
+                                       "d": ensemble_dimension(store, cfg.ensemble)})]
 
     def execute(self, cfg, unit, registry):
         mu, m, n_prime, n = unit.payload["mu"], unit.payload["m"], unit.payload["n_prime"], cfg.ensemble.n
+        d = unit.payload.get("d", 2)
         model = cfg.model.create("probability", registry)
-        inside, report = model_samples(model, mu, m, n_prime, n)   # check() refused outside_model: error
-        mu_r, np_r, counts = backbone_histograms(mu[inside], n_prime[inside], m[inside], n)
-        result = model.fit(mu_r, counts, n, np_r)
+        inside, report = model_samples(model, mu, m, n_prime, n, d)   # check() refused outside_model: error
+        mu_r, np_r, counts = backbone_histograms(mu[inside], n_prime[inside], m[inside], n, d)
+        result = model.fit(mu_r, counts, n, np_r, d=d)
         dropped = {int(k): int(v) for k, v in zip(*np.unique(m[~inside], return_counts=True))}
         return FitResult(result.params, result.errors, result.log_likelihood, result.chi2, result.dof,
                          dict(result.info, dropped_outside_model=dropped, outside_model=report,
                               packings_used=int(inside.sum()),
-                              backbone=backbone_summary(mu[n_prime >= 2], n_prime[n_prime >= 2], n)))
+                              backbone=backbone_summary(mu[n_prime >= 2], n_prime[n_prime >= 2], n, d)))
 
     def persist(self, session, experiment, unit_row, result: FitResult):
         session.add(FitRow(experiment_id=experiment.id, model=self_model(experiment), model_params=
@@ -210,6 +221,12 @@ def _jsonable(d: dict) -> dict:
     return out
 
 
+def fit_dimension(row: FitRow) -> int:
+    """The dimension a stored fit counted in (a fit stored before d was
+    recorded counted disks)."""
+    return int((row.info or {}).get("d", 2))
+
+
 def stored_fit(store, name: str) -> FitRow:
     exp = store.find_experiment(name)
     if exp is None or exp.kind != "probability_fit":
@@ -240,10 +257,11 @@ class ZPredictionConfig(ExperimentConfig):
         "r(mu) of the fitted ensemble (N' ~ Binomial(N, 1 - r)), and/or the target ensemble's measured N'")
 
 
-def backbone_input(kind: str, fit_info: dict, fit_ensemble: str, mus, n, mu_samples, n_prime, target: str):
+def backbone_input(kind: str, fit_info: dict, fit_ensemble: str, mus, n, mu_samples, n_prime, target: str,
+                   d: int = 2):
     """The :class:`BackboneSizes` at N for one entry of ``backbone_inputs``."""
     if kind == "measured":
-        return measured_backbone(mu_samples, n_prime, n, label=target)
+        return measured_backbone(mu_samples, n_prime, n, label=target, d=d)
     return rattler_fraction_backbone(fit_info["backbone"], mus, n, label=fit_ensemble)
 
 
@@ -253,11 +271,18 @@ class ZPrediction(ExperimentKind):
     description = "predict <z(mu)> at other N from stored fits; residuals against stored ensembles"
 
     def check(self, cfg, store):
-        for f in cfg.fits:
-            stored_fit(store, f)
+        """Before anything is written: the fits and ensembles are stored, and
+        every fit counts in the dimension of every ensemble it predicts (a
+        fit to disks says nothing of spheres)."""
+        dims = {f: fit_dimension(stored_fit(store, f)) for f in cfg.fits}
         for e in cfg.ensembles:
-            require_disks(store, e)
+            d = ensemble_dimension(store, e)
             ensemble_samples(store, e)
+            wrong = [f for f, x in dims.items() if x != d]
+            if wrong:
+                raise ConfigError("<config>", [f"ensembles: {e.experiment!r} holds {d}D packings but fit(s) "
+                                               f"{wrong} count in {dims[wrong[0]]}D; predict each dimension "
+                                               "from a fit of the same dimension"])
 
     def units(self, cfg, store):
         out = []
@@ -265,21 +290,21 @@ class ZPrediction(ExperimentKind):
         for f in cfg.fits:
             row = stored_fit(store, f)
             fits[f] = {"model": row.model, "params": {**row.model_params, **row.fitted}, "errors": row.errors or {},
-                       "info": {"backbone": (row.info or {}).get("backbone")},
+                       "info": {"backbone": (row.info or {}).get("backbone")}, "d": fit_dimension(row),
                        "ensemble": store.find_experiment(f).config["ensemble"]["experiment"]}
         for k, e in enumerate(cfg.ensembles):
             mu, m, z, n_prime = ensemble_samples(store, e)
             out.append(Unit(f"{e.experiment}/n={e.n}", cfg.seed + k,
                             {"n": e.n, "experiment": e.experiment, "mu": mu, "m": m, "z": z, "n_prime": n_prime,
-                             "fits": fits}))
+                             "fits": fits, "d": ensemble_dimension(store, e)}))
         return out
 
     def execute(self, cfg, unit, registry):
-        n = unit.payload["n"]
+        n, d = unit.payload["n"], unit.payload.get("d", 2)
         mu, m, z, n_prime = (unit.payload[k] for k in ("mu", "m", "z", "n_prime"))
         mus = np.unique(mu)
         if cfg.z_measure == "from_m":
-            vals = 2.0 * ((2 * n - 1) - m) / n
+            vals = 2.0 * (isostatic_contacts(n, d) - m) / n
         else:
             vals = z
         meas = np.array([vals[mu == x].mean() for x in mus])
@@ -293,8 +318,8 @@ class ZPrediction(ExperimentKind):
             inputs = cfg.backbone_inputs if model.counts_backbone else ["none"]
             for kind in inputs:
                 bb = None if kind == "none" else backbone_input(kind, spec["info"], spec["ensemble"], mus, n, mu,
-                                                                n_prime, unit.payload["experiment"])
-                pred, pred_err = _propagated(registry, spec, lambda mdl: mdl.mean_z(mus, n, bb))
+                                                                n_prime, unit.payload["experiment"], d)
+                pred, pred_err = _propagated(registry, spec, lambda mdl: mdl.mean_z(mus, n, bb, d=d))
                 for i, x in enumerate(mus):
                     rows.append((name, n, float(x), kind, float(meas[i]), float(err[i]), float(pred[i]),
                                  float(pred_err[i]), int(count[i])))

@@ -1,12 +1,14 @@
-"""Saddle orders of a disk system, their histograms over mu, and backbone sizes.
+"""Saddle orders of a packing ensemble, their histograms over mu, and backbone sizes.
 
-Counting in 2D (periodic cell): a saddle order counted on s disks has
-N_c^0 = 2s - 1 and runs over m = 0..m_max(s) = floor((s - 1)/2) (for even
-s this is s/2 - 1, the paper's N/2 - 1); in 3D :func:`counted_range` gives
-N_c^0 = 3s - 2 and m_max = s - 2 (the histograms below are still the 2D
-ones, N/2 columns).  A model counts either on all N
-disks (s = N, the paper as written) or on the N' non-rattlers of each
-packing (s = N'), which is where the measured m = 2N' - 1 - N_c lives.
+Counting in a periodic cell of dimension d (``d`` keyword, default 2; derived
+in docs/dimension.md): a saddle order counted on s particles has
+N_c^0 = d s - (d - 1) and runs over m = 0..m_max(s), with
+m_max = floor((s - 1)/2) in 2D (for even s this is s/2 - 1, the paper's
+N/2 - 1) and s - 2 in 3D (:func:`counted_range`, :func:`max_saddle_orders`).
+A histogram of N-particle packings has m_max(N) + 1 columns: N/2 in 2D,
+N - 1 in 3D.  A model counts either on all N particles (s = N, the paper as
+written) or on the N' non-rattlers of each packing (s = N'), which is where
+the measured m = N_c^0(N') - N_c lives.
 
 Also here: the range of mu, the input side of :meth:`ProbabilityModel.fit`
 (histograms per (mu, N')), and the distributions of the backbone size N'
@@ -20,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.stats import binom
 
-from framework.physics.packing import isostatic_contacts, max_saddle_order
+from framework.physics.packing import check_dimension, isostatic_contacts, max_saddle_order
 
 
 def _as_int(value, what: str) -> int:
@@ -37,24 +39,38 @@ def counted_range(size, d: int = 2) -> tuple[int, int]:
     (:func:`framework.physics.packing.isostatic_contacts` and
     :func:`~framework.physics.packing.max_saddle_order`; derived in
     docs/dimension.md)."""
-    s = _as_int(size, "the number of disks counted")
+    s = _as_int(size, "the number of particles counted")
     if s < 2:
-        raise ValueError(f"a saddle order needs at least 2 disks counted, got {s}")
+        raise ValueError(f"a saddle order needs at least 2 particles counted, got {s}")
     return isostatic_contacts(s, d), max_saddle_order(s, d)
 
 
-def saddle_range(n) -> tuple[int, int]:
-    """``(N_c^0, m_max) = (2N - 1, N/2 - 1)`` for a system of ``n`` disks in 2D.
+def saddle_range(n, d: int = 2) -> tuple[int, int]:
+    """``(N_c^0, m_max)`` of a system of ``n`` particles: ``(2N - 1, N/2 - 1)``
+    for disks (d = 2), ``(3N - 2, N - 2)`` for spheres (d = 3).
 
-    Raises ``ValueError`` unless ``n`` is an even integer >= 4.
+    Raises ``ValueError`` unless ``n`` is an even integer >= 4 (2D: the
+    paper's N/2 - 1 is then m_max) or an integer >= 3 (3D: m_max >= 1).
     """
+    d = check_dimension(d)
+    smallest, rule = (4, "an even integer >= 4") if d == 2 else (3, "an integer >= 3")
     try:
         n = _as_int(n, "N")
     except ValueError:
-        raise ValueError(f"N must be an even integer >= 4, got {n!r}") from None
-    if n < 4 or n % 2:
-        raise ValueError(f"N must be an even integer >= 4 (m_max = N/2 - 1 >= 1), got N = {n}")
-    return counted_range(n)
+        raise ValueError(f"N must be {rule}, got {n!r}") from None
+    if n < smallest or (d == 2 and n % 2):
+        raise ValueError(f"N must be {rule} in {d}D (m_max = {'N/2 - 1' if d == 2 else 'N - 2'} >= 1), got N = {n}")
+    return counted_range(n, d)
+
+
+def max_saddle_orders(sizes, d: int = 2) -> np.ndarray:
+    """m_max(s) of every entry of ``sizes`` (int64 array, vectorised
+    :func:`framework.physics.packing.max_saddle_order` without free spins):
+    floor((s - 1)/2) in 2D, s - 2 in 3D."""
+    d = check_dimension(d)
+    s = np.asarray(sizes, dtype=np.int64)
+    rank = (d * (d + 1) // 2) * s - d
+    return (d * s - (d - 1)) - (-(-(rank + 1) // d))
 
 
 def check_mu(mu) -> np.ndarray:
@@ -73,12 +89,12 @@ def check_mu(mu) -> np.ndarray:
     return arr
 
 
-def check_n_prime(n_prime, rows: int, n) -> np.ndarray:
+def check_n_prime(n_prime, rows: int, n, d: int = 2) -> np.ndarray:
     """Backbone sizes N' of ``rows`` rows as int64 (``None``: N' = N, no rattlers).
 
     A scalar is broadcast.  Raises ``ValueError`` unless 2 <= N' <= N.
     """
-    _, _ = saddle_range(n)
+    _, _ = saddle_range(n, d)
     n = int(n)
     if n_prime is None:
         return np.full(rows, n, dtype=np.int64)
@@ -109,52 +125,53 @@ def _check_samples(mu, m, n_prime=None):
     return mu, m_arr.astype(np.int64)
 
 
-def outside_counting(m, sizes) -> np.ndarray:
-    """Mask of saddle orders outside 0..m_max(s) of their counted sizes ``sizes``:
-    hyperstatic packings (m < 0) and degenerate ones (m > m_max)."""
+def outside_counting(m, sizes, d: int = 2) -> np.ndarray:
+    """Mask of saddle orders outside 0..m_max(s) of their counted sizes ``sizes``
+    in dimension ``d``: hyperstatic packings (m < 0) and degenerate ones
+    (m > m_max; in 3D a backbone with free spins can reach them)."""
     m = np.asarray(m, dtype=np.int64)
-    sizes = np.asarray(sizes, dtype=np.int64)
-    return (m < 0) | (m > (sizes - 1) // 2)
+    return (m < 0) | (m > max_saddle_orders(sizes, d))
 
 
-def saddle_order_histograms(mu, m, n) -> tuple[np.ndarray, np.ndarray]:
+def saddle_order_histograms(mu, m, n, d: int = 2) -> tuple[np.ndarray, np.ndarray]:
     """Count packings per (mu, m).
 
     ``mu[k]`` and ``m[k]`` are the friction coefficient and the saddle order
-    of packing k of an ensemble of ``n``-disk packings.  Returns
-    ``(mu_values, counts)``: the sorted distinct mu (exact equality, since an
-    ensemble is run at the mu values its configuration lists) and an int64
-    matrix of shape ``(len(mu_values), m_max + 1)`` with
+    of packing k of an ensemble of ``n``-particle packings in dimension ``d``.
+    Returns ``(mu_values, counts)``: the sorted distinct mu (exact equality,
+    since an ensemble is run at the mu values its configuration lists) and an
+    int64 matrix of shape ``(len(mu_values), m_max + 1)`` with
     ``counts[i, j]`` = number of packings with mu = mu_values[i] and m = j,
-    m_max = n/2 - 1.
+    m_max = m_max(n) (:func:`saddle_range`: n/2 - 1 in 2D, n - 2 in 3D).
 
     Raises ``ValueError`` if the arrays differ in length or are not 1-D, if an
     m is not an integer, if m < 0 (hyperstatic) or m > m_max, or if a mu is
     negative or NaN (``inf`` is allowed).  Empty input gives empty results.
     """
-    mu_rows, _, counts = backbone_histograms(mu, None, m, n)
+    mu_rows, _, counts = backbone_histograms(mu, None, m, n, d)
     return mu_rows, counts
 
 
-def backbone_histograms(mu, n_prime, m, n) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def backbone_histograms(mu, n_prime, m, n, d: int = 2) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Count packings per (mu, N', m): the input of :meth:`ProbabilityModel.fit`.
 
     Returns ``(mu_rows, n_prime_rows, counts)``: one row per distinct
     (mu, N') pair, sorted by mu then N', and int64 ``counts`` of shape
-    ``(rows, N/2)`` (m = 0..N/2 - 1, the widest range of any counting).
-    ``n_prime=None`` means N' = N for every packing.  Raises ``ValueError``
-    like :func:`saddle_order_histograms` (m outside 0..N/2 - 1; whether m
-    also fits the m_max of a row's N' is the model's question).
+    ``(rows, m_max(N) + 1)`` (m = 0..m_max(N), the widest range of any
+    counting: N/2 columns in 2D, N - 1 in 3D).  ``n_prime=None`` means
+    N' = N for every packing.  Raises ``ValueError`` like
+    :func:`saddle_order_histograms` (m outside 0..m_max(N); whether m also
+    fits the m_max of a row's N' is the model's question).
     """
-    _, m_max = saddle_range(n)
+    _, m_max = saddle_range(n, d)
     mu, m_arr = _check_samples(mu, m)
-    sizes = check_n_prime(n_prime, mu.size, n)
+    sizes = check_n_prime(n_prime, mu.size, n, d)
     bad = (m_arr < 0) | (m_arr > m_max)
     if bad.any():
         values = np.unique(m_arr[bad])
         raise ValueError(
             f"{int(bad.sum())} packing(s) have saddle order outside 0..m_max = {m_max} "
-            f"for N = {n}: m = {values[:10].tolist()}"
+            f"for N = {n} in {d}D: m = {values[:10].tolist()}"
             + (" (m < 0: hyperstatic packings are not covered by the model)" if (values < 0).any() else "")
         )
     keys = np.stack([mu, sizes.astype(float)], axis=1) if mu.size else np.zeros((0, 2))
@@ -189,13 +206,13 @@ class BackboneSizes:
         return self.pmf @ np.arange(self.n + 1, dtype=float)
 
 
-def backbone_summary(mu, n_prime, n) -> dict:
+def backbone_summary(mu, n_prime, n, d: int = 2) -> dict:
     """Per distinct mu: packings, mean and variance of N', the rattler
     fraction r = 1 - <N'>/N with its standard error, and the dispersion
     index D = Var(N') / (N r (1 - r)) (D = 1 for independent rattlers).
     JSON-ready lists, sorted by mu."""
     mu = check_mu(mu)
-    sizes = check_n_prime(n_prime, mu.size, n).astype(float)
+    sizes = check_n_prime(n_prime, mu.size, n, d).astype(float)
     values = np.unique(mu)
     out = {"n": int(n), "mu": [], "packings": [], "mean_n_prime": [], "var_n_prime": [],
            "rattler_fraction": [], "rattler_fraction_error": [], "dispersion_index": []}
@@ -214,10 +231,10 @@ def backbone_summary(mu, n_prime, n) -> dict:
     return out
 
 
-def measured_backbone(mu, n_prime, n, label: str = "") -> BackboneSizes:
+def measured_backbone(mu, n_prime, n, label: str = "", d: int = 2) -> BackboneSizes:
     """The empirical N' distribution at each distinct mu of an ensemble."""
     mu = check_mu(mu)
-    sizes = check_n_prime(n_prime, mu.size, n)
+    sizes = check_n_prime(n_prime, mu.size, n, d)
     values = np.unique(mu)
     pmf = np.zeros((values.size, int(n) + 1))
     for i, x in enumerate(values):

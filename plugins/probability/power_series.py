@@ -1,19 +1,26 @@
 """Power-series model of the saddle-order distribution P_m(mu) (paper Eqs. 2-3).
 
-The saddle order m = N_c^0 - N_c is counted on s disks, with N_c^0 = 2s - 1
-and m = 0..m_max = floor((s - 1)/2) in 2D (periodic cell).  Parameter
-``counting`` chooses s:
+The saddle order m = N_c^0 - N_c is counted on s particles of a periodic
+cell in dimension d (the ``d`` keyword of every method, default 2, taken
+from the ensemble by the experiment kinds): N_c^0 = 2s - 1 and
+m = 0..m_max = floor((s - 1)/2) for disks, N_c^0 = 3s - 2 and
+m_max = s - 2 for spheres (:func:`framework.physics.histograms.counted_range`,
+derived in docs/dimension.md).  Parameter ``counting`` chooses s:
 
 * ``"all"`` (the paper as written): s = N for every packing, so
-  N_c^0 = 2N - 1 and m_max = N/2 - 1;
+  N_c^0 = 2N - 1 and m_max = N/2 - 1 in 2D (3N - 2 and N - 2 in 3D);
 * ``"backbone"``: s = N', the packing's own number of non-rattlers, which is
-  where the measured m = 2N' - 1 - N_c lives; each packing's m is
+  where the measured m = N_c^0(N') - N_c lives; each packing's m is
   conditioned on its N' (P(m | mu, N')).
 
 The model is
 
     P_m(mu) = a_m mu^m / sum_k a_k mu^k,
-    a_m     = c_m(s) binom(2s - 1, m) delta^(-m),
+    a_m     = c_m(s) binom(N_c^0(s), m) delta^(-m),
+
+(N_b = binom(N_c^0, m) is the paper's estimate of the number of m-th order
+branches stemming from each m = 0 packing, m of its N_c^0 contacts broken:
+binom(2s - 1, m) in 2D, binom(3s - 2, m) in 3D by the same count),
 
 with two choices of c_m (parameter ``c_m``):
 
@@ -47,7 +54,7 @@ from scipy.optimize import brentq
 from scipy.special import gammaln, logsumexp
 from scipy.stats import chi2 as chi2_distribution
 
-from framework.physics.histograms import check_mu, check_n_prime, counted_range, saddle_range
+from framework.physics.histograms import check_mu, check_n_prime, counted_range, max_saddle_orders, saddle_range
 from framework.interfaces import FitResult, Params, ProbabilityModel
 from framework.plugins import hookimpl
 
@@ -68,10 +75,10 @@ def log_c_m(c_m: str, m_max: int) -> np.ndarray:
     raise ValueError(f"unknown c_m {c_m!r}; expected 'unity' or 'exponential'")
 
 
-def log_coefficients(size, c_m: str, log_delta: float) -> np.ndarray:
-    """log a_m = log c_m + log binom(2s - 1, m) - m log(delta), m = 0..m_max(s),
-    for a count on ``size`` = s disks."""
-    nc0, m_max = counted_range(size)
+def log_coefficients(size, c_m: str, log_delta: float, d: int = 2) -> np.ndarray:
+    """log a_m = log c_m + log binom(N_c^0(s), m) - m log(delta), m = 0..m_max(s),
+    for a count on ``size`` = s particles in dimension ``d``."""
+    nc0, m_max = counted_range(size, d)
     m = np.arange(m_max + 1, dtype=float)
     log_binom = gammaln(nc0 + 1.0) - gammaln(m + 1.0) - gammaln(nc0 - m + 1.0)
     return log_c_m(c_m, m_max) + log_binom - m * log_delta
@@ -100,17 +107,18 @@ def log_power_series(mu, log_a: np.ndarray) -> np.ndarray:
     return out
 
 
-def log_probability_rows(mu, sizes, c_m: str, log_delta: float, width: int) -> np.ndarray:
-    """log P(m | mu[i], s[i]) for rows counted on ``sizes[i]`` disks, padded with
-    ``-inf`` to ``width`` columns (m above m_max(s) has probability zero)."""
+def log_probability_rows(mu, sizes, c_m: str, log_delta: float, width: int, d: int = 2) -> np.ndarray:
+    """log P(m | mu[i], s[i]) for rows counted on ``sizes[i]`` particles in
+    dimension ``d``, padded with ``-inf`` to ``width`` columns (m above
+    m_max(s) has probability zero)."""
     mu = check_mu(mu)
     sizes = np.asarray(sizes, dtype=np.int64)
     out = np.full((mu.size, width), -np.inf)
     for s in np.unique(sizes):
         sel = sizes == s
-        log_a = log_coefficients(int(s), c_m, log_delta)
+        log_a = log_coefficients(int(s), c_m, log_delta, d)
         if log_a.size > width:
-            raise ValueError(f"a count on {int(s)} disks has m_max = {log_a.size - 1} > {width - 1}")
+            raise ValueError(f"a count on {int(s)} particles has m_max = {log_a.size - 1} > {width - 1}")
         out[np.ix_(sel, np.arange(log_a.size))] = log_power_series(mu[sel], log_a)
     return out
 
@@ -122,9 +130,10 @@ class PowerSeriesParams(Params):
     """Knobs of :class:`PowerSeries`.
 
     * ``c_m``: ``"unity"`` (c_m = 1) or ``"exponential"`` (Eq. 3).
-    * ``counting``: ``"all"`` (N_c^0 = 2N - 1, m_max = N/2 - 1: the paper as
-      written) or ``"backbone"`` (N_c^0 = 2N' - 1, m_max = floor((N' - 1)/2)
-      and c_m with that m_max, per packing).
+    * ``counting``: ``"all"`` (N_c^0 = 2N - 1, m_max = N/2 - 1 in 2D: the
+      paper as written) or ``"backbone"`` (N_c^0 = 2N' - 1,
+      m_max = floor((N' - 1)/2) and c_m with that m_max, per packing; in 3D
+      3N' - 2 and N' - 2).
     * ``delta``: the length scale delta > 0 of a_m (the value used by
       :meth:`PowerSeries.probabilities`; the starting point, or the fixed
       value, for :meth:`PowerSeries.fit`).
@@ -148,10 +157,10 @@ class PowerSeriesParams(Params):
 
 
 class PowerSeries(ProbabilityModel):
-    """P_m(mu) = a_m mu^m / sum_k a_k mu^k, a_m = c_m binom(2s-1, m) delta^-m.
+    """P_m(mu) = a_m mu^m / sum_k a_k mu^k, a_m = c_m binom(N_c^0(s), m) delta^-m.
 
     ``c_m`` (``unity`` | ``exponential``) selects the paper's two variants and
-    ``counting`` (``all`` | ``backbone``) the number s of disks m is counted
+    ``counting`` (``all`` | ``backbone``) the number s of particles m is counted
     on, so one YAML line swaps each.  See the module docstring.
     """
 
@@ -163,30 +172,30 @@ class PowerSeries(ProbabilityModel):
         return self.params.counting == "backbone"
 
     # ---------------------------------------------------------------- model
-    def log_coefficients(self, size, log_delta: float | None = None) -> np.ndarray:
-        """log a_m, m = 0..m_max(s), for a count on ``size`` disks, at ``log_delta``
-        (default: the parameter)."""
+    def log_coefficients(self, size, log_delta: float | None = None, d: int = 2) -> np.ndarray:
+        """log a_m, m = 0..m_max(s), for a count on ``size`` particles in
+        dimension ``d``, at ``log_delta`` (default: the parameter)."""
         if log_delta is None:
             log_delta = math.log(self.params.delta)
-        return log_coefficients(size, self.params.c_m, log_delta)
+        return log_coefficients(size, self.params.c_m, log_delta, d)
 
-    def log_probabilities(self, mu, n, n_prime=None, *, log_delta: float | None = None) -> np.ndarray:
-        """log P(m | mu, N, N'), shape ``(len(mu), N/2)`` (``-inf`` where P = 0)."""
-        _, m_max = saddle_range(n)
+    def log_probabilities(self, mu, n, n_prime=None, *, log_delta: float | None = None, d: int = 2) -> np.ndarray:
+        """log P(m | mu, N, N'), shape ``(len(mu), m_max(N) + 1)`` (``-inf`` where P = 0)."""
+        _, m_max = saddle_range(n, d)
         mu = check_mu(mu)
-        sizes = self.counted_sizes(n, check_n_prime(n_prime, mu.size, n))
+        sizes = self.counted_sizes(n, check_n_prime(n_prime, mu.size, n, d))
         if log_delta is None:
             log_delta = math.log(self.params.delta)
-        return log_probability_rows(mu, sizes, self.params.c_m, log_delta, m_max + 1)
+        return log_probability_rows(mu, sizes, self.params.c_m, log_delta, m_max + 1, d)
 
-    def probabilities(self, mu, n, n_prime=None) -> np.ndarray:
-        """P(m | mu, N, N'), shape ``(len(mu), N/2)``; rows sum to one.
+    def probabilities(self, mu, n, n_prime=None, d: int = 2) -> np.ndarray:
+        """P(m | mu, N, N'), shape ``(len(mu), m_max(N) + 1)``; rows sum to one.
 
         The exponentiated log-probabilities are divided by their row sum, which
         removes the ~|log weight| * eps normalisation drift of large N and
         extreme mu (the limit rows at mu = 0 and inf stay exact).
         """
-        p = np.exp(self.log_probabilities(mu, n, n_prime))
+        p = np.exp(self.log_probabilities(mu, n, n_prime, d=d))
         return p / p.sum(axis=1, keepdims=True)
 
     def with_fit(self, result: FitResult) -> "PowerSeries":
@@ -195,7 +204,7 @@ class PowerSeries(ProbabilityModel):
         return type(self)(self.Params.model_validate(merged))
 
     # ------------------------------------------------------------------ fit
-    def fit(self, mu, counts, n, n_prime=None) -> FitResult:
+    def fit(self, mu, counts, n, n_prime=None, d: int = 2) -> FitResult:
         """Maximum-likelihood fit of the free parameters to saddle-order histograms.
 
         Row i of ``counts[i, m]`` counts the packings of saddle order m observed
@@ -252,11 +261,11 @@ class PowerSeries(ProbabilityModel):
         probability zero (m > 0 at mu = 0, m < m_max at mu = inf), no packings
         at all, or a free delta without a finite MLE.
         """
-        _, m_max_n = saddle_range(n)
+        _, m_max_n = saddle_range(n, d)
         mu = check_mu(mu)
-        n_prime = check_n_prime(n_prime, mu.size, n)
-        row_max = (self.counted_sizes(n, n_prime) - 1) // 2
-        counts = _check_counts(counts, mu.size, m_max_n, row_max)
+        n_prime = check_n_prime(n_prime, mu.size, n, d)
+        row_max = max_saddle_orders(self.counted_sizes(n, n_prime), d)
+        counts = _check_counts(counts, mu.size, m_max_n, row_max, d)
         n_row = counts.sum(axis=1)
         keep = n_row > 0
         mu, n_prime, row_max, counts, n_row = mu[keep], n_prime[keep], row_max[keep], counts[keep], n_row[keep]
@@ -276,9 +285,9 @@ class PowerSeries(ProbabilityModel):
         info: dict = {}
         if "delta" in free:
             log_delta = self._solve_log_delta(mu[inner], counts[inner], n_row[inner], n, n_prime[inner],
-                                              row_max[inner], log_delta)
+                                              row_max[inner], log_delta, d)
 
-        logp = self.log_probabilities(mu, n, n_prime, log_delta=log_delta)
+        logp = self.log_probabilities(mu, n, n_prime, log_delta=log_delta, d=d)
         p = np.exp(logp)
         mean = p @ m
         var = np.clip(p @ (m * m) - mean * mean, 0.0, None)
@@ -302,7 +311,7 @@ class PowerSeries(ProbabilityModel):
                      "mean_m_model": float(e @ m / o.sum()),
                      "chi2": pooled[0] if pooled else None, "chi2_cells": pooled[1] if pooled else 0}
             entry.update(self._delta_at_one_mu(mu[sel], counts[sel], n_row[sel], n, n_prime[sel], row_max[sel],
-                                               log_delta))
+                                               log_delta, d))
             per_mu.append(entry)
         dof = dof_cells - len(free)
 
@@ -317,9 +326,10 @@ class PowerSeries(ProbabilityModel):
         info.update(
             model=self.describe(),
             n=int(n),
+            d=int(d),
             counting=self.params.counting,
-            n_c0=("2N' - 1" if self.counts_backbone else 2 * int(n) - 1),
-            m_max=("floor((N' - 1)/2)" if self.counts_backbone else m_max_n),
+            n_c0=(("2N' - 1" if d == 2 else "3N' - 2") if self.counts_backbone else counted_range(n, d)[0]),
+            m_max=(("floor((N' - 1)/2)" if d == 2 else "N' - 2") if self.counts_backbone else m_max_n),
             n_prime_values=np.unique(n_prime).tolist(),
             delta=delta,
             log_delta=log_delta,
@@ -340,21 +350,21 @@ class PowerSeries(ProbabilityModel):
         )
         return FitResult(params=params, errors=errors, log_likelihood=log_like, chi2=x2, dof=int(dof), info=info)
 
-    def _delta_at_one_mu(self, mu, counts, n_row, n, n_prime, row_max, start: float) -> dict:
+    def _delta_at_one_mu(self, mu, counts, n_row, n, n_prime, row_max, start: float, d: int) -> dict:
         """delta solved from one mu's rows alone, with its Fisher error (a diagnostic)."""
         if not (0 < mu[0] < math.inf):
             return {"delta": None, "delta_error": None, "delta_note": "mu = 0 or inf carries no information"}
         try:
-            t = self._solve_log_delta(mu, counts, n_row, n, n_prime, row_max, start)
+            t = self._solve_log_delta(mu, counts, n_row, n, n_prime, row_max, start, d)
         except ValueError as exc:
             return {"delta": None, "delta_error": None, "delta_note": str(exc)}
-        p = np.exp(self.log_probabilities(mu, n, n_prime, log_delta=t))
+        p = np.exp(self.log_probabilities(mu, n, n_prime, log_delta=t, d=d))
         m = np.arange(p.shape[1], dtype=float)
         var = np.clip(p @ (m * m) - (p @ m) ** 2, 0.0, None)
         sigma_t = 1.0 / math.sqrt(float(np.sum(n_row * var)))
         return {"delta": math.exp(t), "delta_error": math.exp(t) * sigma_t, "delta_note": ""}
 
-    def _solve_log_delta(self, mu, counts, n_row, n, n_prime, row_max, start: float) -> float:
+    def _solve_log_delta(self, mu, counts, n_row, n, n_prime, row_max, start: float, d: int) -> float:
         """Root in t = log(delta) of the score sum_i n_i (<m>_i(t) - mbar_i)."""
         if mu.size == 0:
             raise ValueError("delta is free but there are no packings at 0 < mu < inf: delta is not determined")
@@ -369,7 +379,7 @@ class PowerSeries(ProbabilityModel):
                              "without bound as delta -> 0, so there is no finite maximum-likelihood delta")
 
         def score(t: float) -> float:
-            p = np.exp(self.log_probabilities(mu, n, n_prime, log_delta=t))
+            p = np.exp(self.log_probabilities(mu, n, n_prime, log_delta=t, d=d))
             return float(np.sum(n_row * (p @ m))) - observed
 
         # The score decreases strictly in t; expand a bracket around the start.
@@ -395,7 +405,7 @@ class PowerSeries(ProbabilityModel):
         return float(brentq(score, lo, hi, xtol=1e-13, rtol=4 * np.finfo(float).eps, maxiter=500))
 
 
-def _check_counts(counts, n_rows: int, m_max: int, row_max: np.ndarray) -> np.ndarray:
+def _check_counts(counts, n_rows: int, m_max: int, row_max: np.ndarray, d: int = 2) -> np.ndarray:
     """Validate a histogram matrix; return it as float with m_max + 1 columns.
 
     ``row_max[i]`` is the largest saddle order row i can hold."""
@@ -416,7 +426,7 @@ def _check_counts(counts, n_rows: int, m_max: int, row_max: np.ndarray) -> np.nd
     if beyond.any():
         bad = np.unique(np.nonzero(beyond)[1])
         raise ValueError(f"counts at m = {bad.tolist()} exceed the m_max of their rows' counted size "
-                         f"(m_max = floor((s - 1)/2))")
+                         f"(m_max = {'floor((s - 1)/2)' if d == 2 else 's - 2'} in {d}D)")
     return c
 
 
