@@ -80,6 +80,30 @@ certificate is the answer (status "approximate": a search, not a proof).
 The hot loops are numba kernels (``cache=True``); a seed fixes every random
 number.
 
+Spheres (d = 3).  The unknowns are ``[f_n | f_1 | f_2]`` (k each), the
+components in the contact's orthonormal tangent basis ``t1, t2`` of
+:func:`framework.physics.balance.tangent_basis`, the column layout of
+:func:`~framework.physics.balance.balance_problem` (so ``A``, the null space
+and the certificate are the same objects socp and lp_pyramid use).  Every
+kernel takes ``nt`` = d - 1 tangential components (default 1: disks, the
+2D code path unchanged, bit for bit); with nt = 2 ``|f_t| = hypot(f_1,
+f_2)`` (the Euclidean norm: the cone is the true second-order cone, not a
+box), the angle is ``atan2(|f_t|, f_n)`` and the violation ``|f_t| cos phi -
+f_n sin phi``.  An unloading zeroes all three components of the contact:
+the minimum-norm null-space change from the 3 x 3 Gram system of its
+columns, solved on its eigenvectors (rank 0-3, :func:`_opening_shift3`), and
+the basis loses up to three rows (a Householder reflection per column).
+Targeted phase-2 moves pick one of the three components.  The LP start is
+:meth:`MonteCarloEstimator._box_cone_lp`, the cone LP with the disk
+``|f_t| <= start_mu f_n`` replaced by its inscribed box (one LP, as in 2D;
+HiGHS infeasible with the slack free is the same proof of mu_min = inf),
+the most-positive LP uses the same box, and after pinning the phase-1 walk is
+redone without the pinned contacts (:meth:`MonteCarloEstimator._pinned_walk`).
+The exact fallback is socp (status "socp_fallback").  As in 2D the search
+is good when the null space is small: on jammed frictional spheres (N = 16,
+4-11 null directions) it matches socp to 1e-5, on networks with 30-90 null
+directions it stays 10-200 % above (docs/stability.md, '3D: monte_carlo').
+
 Null space.  Dense: ``[A ; sum f_n]^T`` by a pivoted QR (rank from the
 diagonal of R, tolerance ``max(shape) eps |R_00|``), about 3-5x faster than
 the SVD; the same QR gives ``f0`` (:func:`start_and_null_space`).  At
@@ -91,6 +115,7 @@ from __future__ import annotations
 
 import math
 import time
+from functools import partial
 from typing import Literal
 
 import numba
@@ -116,8 +141,20 @@ PIN_BELOW = 1e-8
 
 
 @numba.njit(cache=True)
-def _eval(f, direction, s, k, cphi, sphi, beta, use_lse, zero_force, trial):
-    """Forces ``f + s direction`` (written to ``trial``).
+def _tmag(f, k, nt, c):
+    """|f_t| of contact c in ``f = [f_n | f_1 (| f_2)]``: ``|f_1|`` for disks
+    (nt = 1), the Euclidean norm ``hypot(f_1, f_2)`` of the two tangent-basis
+    components for spheres (nt = 2; the basis is orthonormal, so this is the
+    norm of the lab-frame tangential force)."""
+    if nt == 1:
+        return abs(f[k + c])
+    return math.hypot(f[k + c], f[2 * k + c])
+
+
+@numba.njit(cache=True)
+def _eval(f, direction, s, k, cphi, sphi, beta, use_lse, zero_force, trial, nt=1):
+    """Forces ``f + s direction`` (written to ``trial``); ``nt`` tangential
+    components per contact (1: disks, 2: spheres, columns ``[f_n | f_1 | f_2]``).
 
     Returns (surrogate, max angle over loaded contacts): the surrogate is the
     log-sum-exp (or the max) of the cone violations
@@ -129,6 +166,8 @@ def _eval(f, direction, s, k, cphi, sphi, beta, use_lse, zero_force, trial):
         fn = f[c] + s * direction[c]
         trial[c] = fn
         trial[k + c] = f[k + c] + s * direction[k + c]
+        if nt == 2:
+            trial[2 * k + c] = f[2 * k + c] + s * direction[2 * k + c]
         if fn > fmax:
             fmax = fn
     thr = zero_force * fmax
@@ -137,7 +176,7 @@ def _eval(f, direction, s, k, cphi, sphi, beta, use_lse, zero_force, trial):
     th_max = 0.0 if fmax > 0.0 else math.pi
     for c in range(k):
         fn = trial[c]
-        ft = abs(trial[k + c])
+        ft = _tmag(trial, k, nt, c)
         v = ft * cphi - fn * sphi
         if use_lse:
             if v > m:
@@ -157,24 +196,24 @@ def _eval(f, direction, s, k, cphi, sphi, beta, use_lse, zero_force, trial):
 
 
 @numba.njit(cache=True)
-def _retarget(cur, zero, best_th, gap, beta, use_lse, zero_force, trial):
+def _retarget(cur, zero, best_th, gap, beta, use_lse, zero_force, trial, nt=1):
     """The surrogate's cone for the best angle so far and the current gap (a
     Dinkelbach target; pi/2 before any state with all f_n > 0): returns
     ``(cos phi, sin phi, surrogate of cur)``."""
     phi = min(best_th, 0.5 * math.pi) * (1.0 - gap)
     cphi, sphi = math.cos(phi), math.sin(phi)
-    s_cur, _ = _eval(cur, zero, 0.0, cur.size // 2, cphi, sphi, beta, use_lse, zero_force, trial)
+    s_cur, _ = _eval(cur, zero, 0.0, cur.size // (1 + nt), cphi, sphi, beta, use_lse, zero_force, trial, nt)
     return cphi, sphi, s_cur
 
 
 @numba.njit(cache=True)
-def _worst(f, k, cphi, sphi, opened):
+def _worst(f, k, cphi, sphi, opened, nt=1):
     """The loaded contact with the largest cone violation ``|f_t| cos phi - f_n sin phi``."""
     worst, v_max = -1, -np.inf
     for c in range(k):
         if opened[c]:
             continue
-        v = abs(f[k + c]) * cphi - f[c] * sphi
+        v = _tmag(f, k, nt, c) * cphi - f[c] * sphi
         if v > v_max:
             v_max, worst = v, c
     return worst
@@ -261,6 +300,64 @@ def _opening_shift(bt, d_act, f, c, k, shift):
     return True
 
 
+#: relative eigenvalue of a contact's 3 x 3 Gram matrix below which a direction
+#: counts as absent (the 2D test ``det > 1e-12 g11 g22`` is sin^2 of the angle
+#: between the two columns, the same scale); and the absolute floor of its largest
+#: eigenvalue, as the 2D column norms' 1e-24
+GRAM_RTOL = 1e-12
+GRAM_FLOOR = 1e-24
+
+
+@numba.njit(cache=True)
+def _gram3(bt, d_act, c, k):
+    """The 3 x 3 Gram matrix of contact c's columns (c, k + c, 2k + c) over
+    the first ``d_act`` basis rows."""
+    g = np.zeros((3, 3))
+    for i in range(d_act):
+        for a in range(3):
+            ba = bt[i, a * k + c]
+            for b in range(3):
+                g[a, b] += ba * bt[i, b * k + c]
+    return g
+
+
+@numba.njit(cache=True)
+def _opening_shift3(bt, d_act, f, c, k, shift):
+    """:func:`_opening_shift` for spheres: the minimum-norm null-space change
+    with contact c's three components at exactly zero, ``G z = r`` solved on
+    the eigenvectors of G above ``GRAM_RTOL`` of the largest (a rank-deficient
+    G is fine when r lies in its range, to 1e-12 of |r|_1, the 2D test)."""
+    g = _gram3(bt, d_act, c, k)
+    w, v = np.linalg.eigh(g)
+    lam = w[2]
+    if not lam > GRAM_FLOOR:
+        return False
+    r = np.empty(3)
+    for a in range(3):
+        r[a] = f[a * k + c]
+    z = np.zeros(3)
+    for e in range(3):
+        if w[e] > GRAM_RTOL * lam:
+            t = (v[0, e] * r[0] + v[1, e] * r[1] + v[2, e] * r[2]) / w[e]
+            for a in range(3):
+                z[a] += t * v[a, e]
+    # the change G z must be the whole of r (else the contact cannot be unloaded)
+    scale = abs(r[0]) + abs(r[1]) + abs(r[2])
+    for a in range(3):
+        gz = g[a, 0] * z[0] + g[a, 1] * z[1] + g[a, 2] * z[2]
+        if abs(gz - r[a]) > 1e-12 * scale:
+            return False
+    shift[:] = 0.0
+    for i in range(d_act):
+        coef = z[0] * bt[i, c] + z[1] * bt[i, k + c] + z[2] * bt[i, 2 * k + c]
+        if coef != 0.0:
+            for q in range(bt.shape[1]):
+                shift[q] -= coef * bt[i, q]
+    for a in range(3):
+        shift[a * k + c] = -f[a * k + c]
+    return True
+
+
 @numba.njit(cache=True)
 def _penalty(f, direction, s, k, margin, trial):
     """Forces ``f + s direction`` (written to ``trial``); returns (the phase-1
@@ -280,7 +377,7 @@ def _penalty(f, direction, s, k, margin, trial):
 
 
 @numba.njit(cache=True)
-def mc_feasible(f0, bt, pn, n_moves, seed, step_start, step_min, expand, targeted_fraction, margin):
+def mc_feasible(f0, bt, pn, n_moves, seed, step_start, step_min, expand, targeted_fraction, margin, nt=1):
     """Phase 1: a random walk in the null space from ``f0`` to a state with
     every ``f_n >= margin`` (forces of mean 1), no unloading.
 
@@ -292,10 +389,11 @@ def mc_feasible(f0, bt, pn, n_moves, seed, step_start, step_min, expand, targete
     relaxed projection onto ``f_n,c = margin`` for the contact with the
     smallest f_n, with a uniformly random relaxation factor in (0, 2)
     (Agmon-Motzkin relaxation, randomised).  Returns (forces, min f_n, moves
-    used); stops at the first state with min f_n >= margin."""
+    used); stops at the first state with min f_n >= margin.  ``nt``: tangential
+    components per contact (1 disks, 2 spheres)."""
     np.random.seed(seed)
     d, n = bt.shape
-    k = n // 2
+    k = n // (1 + nt)
     cur = f0.copy()
     trial = np.empty(n)
     zero = np.zeros(n)
@@ -345,12 +443,13 @@ def _project(x, f0, bt):
 
 
 @numba.njit(cache=True)
-def _restrict(bt, d_act, c, k, pm, targeted):
+def _restrict(bt, d_act, c, k, pm, targeted, nt=1):
     """Rotate the active basis rows so that contact c's two columns vanish on
     the first rows (a Householder reflection per column that has any weight),
     downdate the projector ``pm`` when targeted moves use it; returns the new
-    number of active rows."""
-    for dcol in (c, k + c):
+    number of active rows.  Spheres (nt = 2): the three columns (c, k + c, 2k + c)."""
+    for a in range(1 + nt):
+        dcol = a * k + c
         if d_act == 0:
             break
         nrm = 0.0
@@ -365,9 +464,16 @@ def _restrict(bt, d_act, c, k, pm, targeted):
 
 
 @numba.njit(cache=True)
-def _drops(bt, d_act, c, k):
+def _drops(bt, d_act, c, k, nt=1):
     """How many basis rows an unloading of contact c removes: the rank of
-    the columns (c, k + c) of the active rows (0, 1 or 2)."""
+    the columns (c, k + c) of the active rows (0, 1 or 2); spheres (nt = 2):
+    of (c, k + c, 2k + c), eigenvalues of their Gram matrix above
+    ``GRAM_RTOL`` of the largest (0 to 3)."""
+    if nt == 2:
+        w = np.linalg.eigvalsh(_gram3(bt, d_act, c, k))
+        if not w[2] > GRAM_FLOOR:
+            return 0
+        return int(np.sum(w > GRAM_RTOL * w[2]))
     g11, g12, g22 = _gram(bt, d_act, c, k)
     if g11 * g22 - g12 * g12 > 1e-12 * max(g11 * g22, 1e-300):
         return 2
@@ -380,7 +486,7 @@ def _drops(bt, d_act, c, k):
 def mc_search(f0, bt_full, n_moves, restarts, seed, step_start, step_min, expand,
               sharpness_start, sharpness_end, use_lse, path_fraction, path_memory, zero_force,
               open_below, gap_start, gap_end, p_full, targeted_fraction, restart_free, unload_from,
-              pinned):
+              pinned, nt=1):
     """Phase 2: null-space random search for the smallest max |f_t|/f_n, from
     a feasible ``f0`` (every loaded f_n > 0).
 
@@ -390,16 +496,17 @@ def mc_search(f0, bt_full, n_moves, restarts, seed, step_start, step_min, expand
     direction of the active basis is scored as a candidate only (its state can
     become the best), never committed, so a restart never freezes.  Returns
     (best forces, best max angle, accepted moves, moves with a new best,
-    contacts unloaded)."""
+    contacts unloaded).  ``nt``: tangential components per contact (1 disks,
+    2 spheres, ``|f_t|`` their Euclidean norm)."""
     np.random.seed(seed)
     d, n = bt_full.shape
-    k = n // 2
+    k = n // (1 + nt)
     zero = np.zeros(n)
     trial = np.empty(n)
     shift = np.empty(n)
     cur = f0.copy()
     best = f0.copy()
-    _, best_th = _eval(f0, zero, 0.0, k, 0.0, 1.0, 1.0, False, zero_force, trial)
+    _, best_th = _eval(f0, zero, 0.0, k, 0.0, 1.0, 1.0, False, zero_force, trial, nt)
     accepted = 0
     improved = 0
     n_opened = 0
@@ -435,15 +542,15 @@ def mc_search(f0, bt_full, n_moves, restarts, seed, step_start, step_min, expand
             # a restart gives the contacts unloaded before their freedom back: those at
             # zero are not unloaded again at once (only after their force halves)
             for c in range(k):
-                last_try[c] = max(abs(cur[c]), abs(cur[k + c]))
+                last_try[c] = max(abs(cur[c]), _tmag(cur, k, nt, c))
         # pinned contacts (zero in every balanced state, as far as the LP start can
         # tell) stay unloaded in every restart
         for c in range(k):
             if pinned[c]:
-                cur[c] = 0.0
-                cur[k + c] = 0.0
+                for a in range(1 + nt):
+                    cur[a * k + c] = 0.0
                 opened[c] = True
-                d_act = _restrict(bt, d_act, c, k, pm, targeted)
+                d_act = _restrict(bt, d_act, c, k, pm, targeted, nt)
         for j in range(d):
             sigma[j] = step_start
         sigma_path = step_start
@@ -454,16 +561,16 @@ def mc_search(f0, bt_full, n_moves, restarts, seed, step_start, step_min, expand
         gap = gap_start
         # the cone is that of the best forces so far (Dinkelbach): any state with all
         # violations < 0 beats them
-        cphi, sphi, s_cur = _retarget(cur, zero, best_th, gap, beta, use_lse, zero_force, trial)
+        cphi, sphi, s_cur = _retarget(cur, zero, best_th, gap, beta, use_lse, zero_force, trial, nt)
         for i in range(n_moves):
             if i % stage_len == 0 and i > 0:
                 x = (i // stage_len) / max(n_stage - 1, 1)
                 beta = sharpness_start * ratio ** x
                 gap = gap_start * gap_ratio ** x
-                cphi, sphi, s_cur = _retarget(cur, zero, best_th, gap, beta, use_lse, zero_force, trial)
+                cphi, sphi, s_cur = _retarget(cur, zero, best_th, gap, beta, use_lse, zero_force, trial, nt)
             if i % proj_every == 0 and i > 0:
                 _project(cur, f0, bt_full)
-                cphi, sphi, s_cur = _retarget(cur, zero, best_th, gap, beta, use_lse, zero_force, trial)
+                cphi, sphi, s_cur = _retarget(cur, zero, best_th, gap, beta, use_lse, zero_force, trial, nt)
             if d_act == 0:
                 break
             # the path is an average of displacements: when they cancel, its direction
@@ -473,9 +580,12 @@ def mc_search(f0, bt_full, n_moves, restarts, seed, step_start, step_min, expand
             if not along_path and targeted and np.random.random() < targeted_fraction:
                 # targeted move: the balanced change closest to changing one force
                 # component of the most violating contact, P e_col / |P e_col|
-                c_w = _worst(cur, k, cphi, sphi, opened)
+                c_w = _worst(cur, k, cphi, sphi, opened, nt)
                 if c_w >= 0:
-                    col = c_w if np.random.random() < 0.5 else k + c_w
+                    if nt == 1:
+                        col = c_w if np.random.random() < 0.5 else k + c_w
+                    else:
+                        col = c_w + k * min(int(3.0 * np.random.random()), 2)
                     if pm[col, col] <= 1e-12:
                         col = -1
             j = 0
@@ -489,7 +599,7 @@ def mc_search(f0, bt_full, n_moves, restarts, seed, step_start, step_min, expand
                 j = np.random.randint(d_act)
                 direction = bt[j]
                 s = sigma[j] * np.random.standard_normal()
-            s_new, th = _eval(cur, direction, s, k, cphi, sphi, beta, use_lse, zero_force, trial)
+            s_new, th = _eval(cur, direction, s, k, cphi, sphi, beta, use_lse, zero_force, trial, nt)
             moved = s_new <= s_cur
             if moved:
                 # accepted (ties too); path: exponential average of displacements, taken
@@ -524,7 +634,7 @@ def mc_search(f0, bt_full, n_moves, restarts, seed, step_start, step_min, expand
                 best[:] = trial
                 best_th = th
                 improved += 1
-                cphi, sphi, s_cur = _retarget(cur, zero, best_th, gap, beta, use_lse, zero_force, trial)
+                cphi, sphi, s_cur = _retarget(cur, zero, best_th, gap, beta, use_lse, zero_force, trial, nt)
             if not moved or open_below <= 0.0 or i < unload_from:
                 continue
             # unloading move: the weakest contact, if nearly unloaded, is set exactly to
@@ -533,38 +643,41 @@ def mc_search(f0, bt_full, n_moves, restarts, seed, step_start, step_min, expand
             mag_min = open_below
             for c in range(k):
                 if not opened[c]:
-                    mag = max(abs(cur[c]), abs(cur[k + c]))
+                    mag = max(abs(cur[c]), _tmag(cur, k, nt, c))
                     if mag < mag_min and mag < 0.5 * last_try[c]:
                         mag_min, c_min = mag, c
             if c_min < 0:
                 continue
             c = c_min
             last_try[c] = mag_min
-            if not _opening_shift(bt, d_act, cur, c, k, shift):
+            if nt == 1:
+                if not _opening_shift(bt, d_act, cur, c, k, shift):
+                    continue
+            elif not _opening_shift3(bt, d_act, cur, c, k, shift):
                 continue
-            s_new, th = _eval(cur, shift, 1.0, k, cphi, sphi, beta, use_lse, zero_force, trial)
-            trial[c] = 0.0
-            trial[k + c] = 0.0
+            s_new, th = _eval(cur, shift, 1.0, k, cphi, sphi, beta, use_lse, zero_force, trial, nt)
+            for a in range(1 + nt):
+                trial[a * k + c] = 0.0
             new_best = th < best_th
             if new_best:
                 best[:] = trial
                 best_th = th
                 improved += 1
-            if s_new > s_cur or d_act - _drops(bt, d_act, c, k) <= 0:
+            if s_new > s_cur or d_act - _drops(bt, d_act, c, k, nt) <= 0:
                 # rejected, or it would leave nothing to move: a candidate only
                 if new_best:
-                    cphi, sphi, s_cur = _retarget(cur, zero, best_th, gap, beta, use_lse, zero_force, trial)
+                    cphi, sphi, s_cur = _retarget(cur, zero, best_th, gap, beta, use_lse, zero_force, trial, nt)
                 continue
             cur[:] = trial
             s_cur = s_new
             opened[c] = True
             n_opened += 1
-            d_act = _restrict(bt, d_act, c, k, pm, targeted)
+            d_act = _restrict(bt, d_act, c, k, pm, targeted, nt)
             path[:] = 0.0
             path_norm = 0.0
             path_mass = 0.0
             if new_best:
-                cphi, sphi, s_cur = _retarget(cur, zero, best_th, gap, beta, use_lse, zero_force, trial)
+                cphi, sphi, s_cur = _retarget(cur, zero, best_th, gap, beta, use_lse, zero_force, trial, nt)
     return best, best_th, accepted, improved, n_opened
 
 
@@ -602,6 +715,7 @@ class MonteCarloEstimator(StabilityEstimator):
     (an upper bound), never inf without a proof of infeasibility."""
 
     name = "monte_carlo"
+    dimensions = (2, 3)
 
     class Params(Params):
         n_moves: int = Field(5000, ge=1, le=100_000_000, description="moves per restart (phase 2)")
@@ -667,19 +781,20 @@ class MonteCarloEstimator(StabilityEstimator):
         t0 = time.perf_counter()
         p = self.params
         prob = balance_problem(network, frictional=True)
-        k = prob.k
+        k, nt = prob.k, prob.n_tangential     # nt = d - 1 tangential components per contact
         n_all = len(network.pairs)
-        if 2 * k > p.max_unknowns:
-            raise ValueError(f"monte_carlo: {2 * k} unknowns exceed max_unknowns = {p.max_unknowns} "
+        if prob.n_unknowns > p.max_unknowns:
+            raise ValueError(f"monte_carlo: {prob.n_unknowns} unknowns exceed max_unknowns = {p.max_unknowns} "
                              "(the null-space basis is dense)")
         a = prob.dense
-        norm = np.concatenate([np.ones(k), np.zeros(k)])[None, :]
+        norm = np.concatenate([np.ones(k), np.zeros(nt * k)])[None, :]
         aug = np.vstack([a, norm])
         rhs = np.zeros(aug.shape[0])
         rhs[-1] = float(k)
         f0, bt = start_and_null_space(aug, rhs, norm[0].copy())
+        zeros_t = np.zeros(n_all) if nt == 1 else np.zeros((n_all, 3))
         if np.max(np.abs(aug @ f0 - rhs)) > 1e-8 * k:
-            return self.result(math.inf, np.zeros(n_all), np.zeros(n_all), "infeasible",
+            return self.result(math.inf, np.zeros(n_all), zeros_t, "infeasible",
                                time.perf_counter() - t0, math.nan,
                                {"reason": "no balanced forces with sum f_n > 0 exist (least squares)"})
         t_basis = time.perf_counter() - t0
@@ -694,7 +809,7 @@ class MonteCarloEstimator(StabilityEstimator):
                 pn = (bt[:, :k].T @ bt) if p.targeted_fraction > 0.0 else np.zeros((0, 0))
                 f1, fmin, walk_moves = mc_feasible(
                     f0, bt, np.ascontiguousarray(pn), p.feasibility_moves, p.seed, p.step_start,
-                    p.step_min, p.expand, p.targeted_fraction, p.feasible_margin)
+                    p.step_min, p.expand, p.targeted_fraction, p.feasible_margin, nt)
                 del pn
                 if fmin >= p.feasible_margin:
                     start, how = f1, "walk"
@@ -703,12 +818,17 @@ class MonteCarloEstimator(StabilityEstimator):
                 info.update(lp_info)
                 if verdict == "infeasible":
                     info.update(start="lp", feasibility_moves_used=int(walk_moves))
-                    return self.result(math.inf, np.zeros(n_all), np.zeros(n_all), "infeasible",
+                    return self.result(math.inf, np.zeros(n_all), zeros_t, "infeasible",
                                        time.perf_counter() - t0, math.nan, info)
                 if verdict == "undecided":
                     return self._lp_fallback(network, t0, dict(info, start="lp",
                                                                 fallback_reason=lp_info["lp_start"]))
                 start, how = f_lp, "lp"
+                if nt == 2 and pinned.any():
+                    f_pw, moves_pw = self._pinned_walk(aug, rhs, pinned, k, nt)
+                    walk_moves += moves_pw
+                    if f_pw is not None:
+                        start, how = f_pw, "pinned_walk"
         info.update(start=how, feasibility_moves_used=int(walk_moves))
 
         # phase 2: the search for the smallest max |f_t|/f_n
@@ -717,7 +837,7 @@ class MonteCarloEstimator(StabilityEstimator):
             start, bt, p.n_moves, p.restarts, p.seed, p.step_start, p.step_min, p.expand,
             p.sharpness_start, p.sharpness_end, p.surrogate == "lse", p.path_fraction, p.path_memory,
             p.zero_force, p.unload_below, p.target_gap_start, p.target_gap_end, pm, p.targeted_fraction,
-            p.restart_free, int(p.unload_after * p.n_moves), pinned)
+            p.restart_free, int(p.unload_after * p.n_moves), pinned, nt)
         info.update(accepted=int(accepted), improved=int(improved), unloaded_moves=int(n_opened),
                     moves=p.n_moves * p.restarts)
 
@@ -732,6 +852,39 @@ class MonteCarloEstimator(StabilityEstimator):
         label, cert, fn, ft = chosen
         info["certificate"] = label
         return self.result(cert.max_ratio, fn, ft, "approximate", time.perf_counter() - t0, cert.residual, info)
+
+    def _pinned_walk(self, aug, rhs, pinned, k, nt):
+        """Spheres: phase 1 redone without the pinned contacts (zero in every
+        balanced state, as far as the LP start shows): the least-squares start
+        and the walk on the columns of the other contacts, embedded with zeros.
+        Returns ``(forces or None, walk moves)``.
+
+        Why: the LP start is a vertex whose tangential forces sit at the corners
+        of the start_mu box (ratios ~ start_mu = 1e3 with f_t ~ 1e3 f_n, forces
+        of mean 1); measured on N = 32 sphere networks with 15-39 null
+        directions, the search from there ended 6-110 % above socp.  The
+        walk's start is the balanced state closest to uniform normal forces
+        (small f_t).  2D keeps the LP vertex (its results stay as they were)."""
+        p = self.params
+        keep = np.flatnonzero(~pinned)
+        cols = np.concatenate([a * k + keep for a in range(1 + nt)])
+        target = np.concatenate([np.full(keep.size, k / keep.size), np.zeros(nt * keep.size)])
+        f0, bt = start_and_null_space(aug[:, cols], rhs, target)
+        if np.max(np.abs(aug[:, cols] @ f0 - rhs)) > 1e-8 * k:
+            return None, 0
+        moves, fmin = 0, float(np.min(f0[:keep.size]))
+        if fmin < p.feasible_margin:
+            if bt.shape[0] == 0 or p.feasibility_moves == 0:
+                return None, 0
+            pn = (bt[:, :keep.size].T @ bt) if p.targeted_fraction > 0.0 else np.zeros((0, 0))
+            f0, fmin, moves = mc_feasible(f0, bt, np.ascontiguousarray(pn), p.feasibility_moves, p.seed,
+                                          p.step_start, p.step_min, p.expand, p.targeted_fraction,
+                                          p.feasible_margin, nt)
+            if fmin < p.feasible_margin:
+                return None, moves
+        f = np.zeros((1 + nt) * k)
+        f[cols] = f0
+        return f, moves
 
     def _certificate(self, network, prob, f):
         """Repair ``f`` (backbone vector) and check it: ``(certificate, f_n, f_t)``
@@ -772,12 +925,19 @@ class MonteCarloEstimator(StabilityEstimator):
         tol = self.LP_TOLERANCE
         k = prob.k
         pinned = np.zeros(k, dtype=np.bool_)
-        model = LinprogConeModel(prob, tol)
-        sol = model.solve(math.atan(self.params.start_mu))
+        if prob.d == 2:
+            solve = LinprogConeModel(prob, tol).solve
+            phi_start = math.atan(self.params.start_mu)
+        else:
+            # spheres: the box |f_1|, |f_2| <= tan(phi) f_n inscribed in the cone of
+            # start_mu (its corners at sqrt(2) tan(phi) = start_mu), an LP
+            solve = partial(self._box_cone_lp, prob)
+            phi_start = math.atan(self.params.start_mu / math.sqrt(2.0))
+        sol = solve(phi_start)
         if sol is None:
             return "infeasible", None, pinned, {"lp_start": "no balanced forces with f_n >= 0 (HiGHS: infeasible)"}
         if sol.value > tol:
-            top = model.solve(0.5 * math.pi)
+            top = solve(0.5 * math.pi)
             if top is None or top.value > tol:
                 value = math.nan if top is None else top.value
                 return "infeasible", None, pinned, {"lp_start": f"every balanced state has an f_n < 0 "
@@ -791,8 +951,8 @@ class MonteCarloEstimator(StabilityEstimator):
             if g is not None:
                 f = g
                 pinned = f[:k] <= PIN_BELOW
-                f[:k][pinned] = 0.0
-                f[k:][pinned] = 0.0
+                for a in range(1 + prob.n_tangential):
+                    f[a * k:(a + 1) * k][pinned] = 0.0
                 info["pinned"] = int(pinned.sum())
         f = repair_certificate(prob, f, self.params.zero_force)
         fn, ft = prob.split(f)
@@ -808,34 +968,85 @@ class MonteCarloEstimator(StabilityEstimator):
         import scipy.sparse as sp
         from scipy.optimize import linprog
 
-        k = prob.k
-        mu = self.params.start_mu
+        k, nt = prob.k, prob.n_tangential
+        # spheres: the box |f_1|, |f_2| <= (start_mu / sqrt 2) f_n, inscribed in the cone
+        mu = self.params.start_mu if nt == 1 else self.params.start_mu / math.sqrt(2.0)
         eye = sp.identity(k, format="csr")
         zero = sp.csr_matrix((k, k))
-        # columns [f_n | f_t | s]: s <= f_n, +-f_t <= mu f_n, 0 <= s <= 1
-        a_ub = sp.vstack([sp.hstack([-eye, zero, eye]), sp.hstack([-mu * eye, eye, zero]),
-                          sp.hstack([-mu * eye, -eye, zero])]).tocsc()
+        # columns [f_n | f_t (nt blocks) | s]: s <= f_n, +-f_t,a <= mu f_n, 0 <= s <= 1
+        rows = [sp.hstack([-eye] + [zero] * nt + [eye])]
+        for a in range(nt):
+            for sign in (1.0, -1.0):
+                rows.append(sp.hstack([-mu * eye] + [(eye if sign > 0 else -eye) if b == a else zero
+                                                     for b in range(nt)] + [zero]))
+        a_ub = sp.vstack(rows).tocsc()
         a_eq = sp.vstack([sp.hstack([prob.matrix, sp.csr_matrix((prob.matrix.shape[0], k))]),
-                          sp.hstack([sp.csr_matrix(np.ones((1, k))), sp.csr_matrix((1, 2 * k))])]).tocsc()
+                          sp.hstack([sp.csr_matrix(np.ones((1, k))), sp.csr_matrix((1, (1 + nt) * k))])]).tocsc()
         b_eq = np.zeros(a_eq.shape[0])
         b_eq[-1] = float(k)
-        c = np.concatenate([np.zeros(2 * k), -np.ones(k)])
-        bounds = [(0.0, None)] * k + [(None, None)] * k + [(0.0, 1.0)] * k
+        c = np.concatenate([np.zeros((1 + nt) * k), -np.ones(k)])
+        bounds = [(0.0, None)] * k + [(None, None)] * (nt * k) + [(0.0, 1.0)] * k
         tol = self.LP_TOLERANCE
-        res = linprog(c, A_ub=a_ub, b_ub=np.zeros(3 * k), A_eq=a_eq, b_eq=b_eq, bounds=bounds, method="highs",
+        res = linprog(c, A_ub=a_ub, b_ub=np.zeros((1 + 2 * nt) * k), A_eq=a_eq, b_eq=b_eq, bounds=bounds,
+                      method="highs",
                       options=dict(primal_feasibility_tolerance=tol, dual_feasibility_tolerance=tol, disp=False))
         if res.status != 0:
             return None
-        return np.array(res.x[:2 * k])
+        return np.array(res.x[:(1 + nt) * k])
+
+    def _box_cone_lp(self, prob, phi):
+        """Spheres' ``G(phi)`` with the Coulomb disk replaced by the inscribed
+        box: ``min s`` over balanced forces with ``sum f_n = k``, ``f_n >= 0``
+        and ``+-f_a cos phi - f_n sin phi <= s`` for both tangential components
+        a (one LP, HiGHS).  As the 2D cone LP: ``G < 0`` means every f_n > 0
+        and ``|f_a| < tan(phi) f_n``, so ``|f_t| < sqrt(2) tan(phi) f_n``;
+        ``s`` is free, so HiGHS infeasible means no balanced forces with
+        f_n >= 0 at all (a proof of mu_min = inf, as socp's first LP).
+        Returns a :class:`ConeSolve` (``descent`` unused, nan) or ``None``."""
+        import scipy.sparse as sp
+        from scipy.optimize import linprog
+
+        from plugins.stability.cone_lp import ConeSolve, LPSolveError
+
+        k = prob.k
+        cs, sn = math.cos(phi), math.sin(phi)
+        eye = sp.identity(k, format="csr")
+        zero = sp.csr_matrix((k, k))
+        col = sp.csr_matrix(-np.ones((k, 1)))
+        # columns [f_n | f_1 | f_2 | s]
+        a_ub = sp.vstack([sp.hstack([-sn * eye, cs * eye, zero, col]), sp.hstack([-sn * eye, -cs * eye, zero, col]),
+                          sp.hstack([-sn * eye, zero, cs * eye, col]), sp.hstack([-sn * eye, zero, -cs * eye, col])
+                          ]).tocsc()
+        a_eq = sp.vstack([sp.hstack([prob.matrix, sp.csr_matrix((prob.matrix.shape[0], 1))]),
+                          sp.hstack([sp.csr_matrix(np.ones((1, k))), sp.csr_matrix((1, 2 * k + 1))])]).tocsc()
+        b_eq = np.zeros(a_eq.shape[0])
+        b_eq[-1] = float(k)
+        c = np.zeros(3 * k + 1)
+        c[-1] = 1.0
+        bounds = [(0.0, None)] * k + [(None, None)] * (2 * k + 1)
+        tol = self.LP_TOLERANCE
+        res = linprog(c, A_ub=a_ub, b_ub=np.zeros(4 * k), A_eq=a_eq, b_eq=b_eq, bounds=bounds, method="highs",
+                      options=dict(primal_feasibility_tolerance=tol, dual_feasibility_tolerance=tol, disp=False))
+        if res.status == 2:
+            return None
+        if res.status != 0:
+            raise LPSolveError(f"HiGHS failed on the sphere box LP at phi = {phi!r}: {res.message}")
+        return ConeSolve(phi, float(res.fun), np.array(res.x[:-1]), math.nan)
 
     def _lp_fallback(self, network, t0, info):
-        """The exact lp's answer, for a network the search could not start on."""
-        from plugins.stability.lp import LPEstimator
-
-        r = LPEstimator().mu_min(network)
-        info = dict(info, lp_status=r.status, lp_info=r.info)
-        return self.result(r.mu_min, r.f_n, r.f_t, "lp_fallback" if r.status != "infeasible" else "infeasible",
-                           time.perf_counter() - t0, r.residual, info)
+        """The exact estimator's answer, for a network the search could not
+        start on: lp for disks (status "lp_fallback"), socp for spheres
+        ("socp_fallback"; socp needs the optional cvxpy)."""
+        if network.d == 2:
+            from plugins.stability.lp import LPEstimator as Exact
+            label = "lp"
+        else:
+            from plugins.stability.socp import SOCPEstimator as Exact
+            label = "socp"
+        r = Exact().mu_min(network)
+        info = dict(info, **{f"{label}_status": r.status, f"{label}_info": r.info})
+        status = f"{label}_fallback" if r.status != "infeasible" else "infeasible"
+        return self.result(r.mu_min, r.f_n, r.f_t, status, time.perf_counter() - t0, r.residual, info)
 
 
 @hookimpl
