@@ -20,9 +20,13 @@ monte_carlo's checked certificate below socp's value), the fraction within
 QR null space).  The networks are the ones above, or with ``--below-max J``
 deleted further to saddle order m_max - J (a small null space), or with
 ``--jammed MU`` Cundall-Strack spheres at jamming onset from the jamming
-enumerator (FIRE, as tests/test_spheres_jamming.py; trial = seed)::
+enumerator (FIRE, as tests/test_spheres_jamming.py; trial = seed).  Only
+packings socp calls "optimal" are compared.  ``--check`` adds lp_pyramid
+(K = 16) per packing: how often socp's value lies above lp_pyramid's checked
+certificate (socp then is not the minimum), and the smallest ``mu_mc /
+mu_lower - 1`` against its proven lower end (never negative)::
 
-    ... bench_mu_min_3d.py --mc --n 32 --seeds 0 1 2 3 4 5 6 7 --budgets 5000x4 25000x4 [--below-max 6 | --jammed 0.3]
+    ... bench_mu_min_3d.py --mc --n 32 --seeds 0 1 2 3 4 5 6 7 --budgets 5000x4 25000x4 [--below-max 6 | --jammed 0.3] [--check]
 """
 from __future__ import annotations
 
@@ -81,7 +85,9 @@ def mc_table(args):
     """monte_carlo against socp (see the module docstring, ``--mc``)."""
     budgets = [tuple(int(v) for v in b.split("x")) for b in args.budgets]
     head = ["N", "packings", "null dim (median)", "socp s", "budget", "median excess", "max excess",
-            "min excess", "within 1%", "mc s"]
+            "min excess", "mc <= 1.01 socp", "mc s"]
+    if args.check:
+        head += ["socp above lp_pyramid", "min mc / mu_lower - 1"]
     rows = []
     for n in args.n:
         nets = []
@@ -96,19 +102,29 @@ def mc_table(args):
                 continue
             t_s, exact = timed(SOCPEstimator(), net, 1)
             if exact.status == "optimal":      # finite and exact: something to compare with
-                nets.append((net, exact, t_s))
+                proof = PyramidLPEstimator({"facets": 16}).mu_min(net) if args.check else None
+                nets.append((net, exact, proof, t_s))
+        if not nets:
+            print(f"{n}: no packing with a finite socp value among seeds {args.seeds}", flush=True)
+            continue
         for moves, restarts in budgets:
-            excess, secs, dims = [], [], []
-            for net, exact, _ in nets:
+            excess, secs, dims, above_proof = [], [], [], []
+            for net, exact, proof, _ in nets:
                 t_m, r = timed(MonteCarloEstimator({"n_moves": moves, "restarts": restarts}), net, 1)
                 excess.append(r.mu_min / exact.mu_min - 1.0 if exact.mu_min > 0 else r.mu_min)
                 secs.append(t_m)
                 dims.append(r.info.get("null_dim", 0))
+                if proof is not None:
+                    above_proof.append(r.mu_min / proof.info["mu_lower"] - 1.0)
             within = sum(e <= 0.01 for e in excess)
             row = [f"{n}", f"{len(nets)}", f"{statistics.median(dims):.0f}",
                    f"{statistics.median(t for *_, t in nets):.2f}", f"{moves}x{restarts}",
                    f"{statistics.median(excess):.2e}", f"{max(excess):.2e}", f"{min(excess):.1e}",
                    f"{within}/{len(nets)}", f"{statistics.median(secs):.2f}"]
+            if args.check:
+                # socp's value above lp_pyramid's checked certificate: not the minimum
+                wrong = sum(e.mu_min > q.mu_min * (1 + 1e-8) for _, e, q, _ in nets)
+                row += [f"{wrong}/{len(nets)}", f"{min(above_proof):.1e}"]
             rows.append(row)
             print(" | ".join(row), flush=True)
     print()
@@ -136,6 +152,8 @@ def main():
     ap.add_argument("--budgets", nargs="+", default=["5000x4", "25000x4"])
     ap.add_argument("--below-max", type=int, default=None)
     ap.add_argument("--jammed", type=float, default=None)
+    ap.add_argument("--check", action="store_true",
+                    help="--mc: also lp_pyramid (K = 16) per packing, a proof below and a certificate above")
     args = ap.parse_args()
     warnings.simplefilter("ignore", UserWarning)
     if args.mc:
