@@ -100,9 +100,11 @@ HiGHS infeasible with the slack free is the same proof of mu_min = inf),
 the most-positive LP uses the same box, and after pinning the phase-1 walk is
 redone without the pinned contacts (:meth:`MonteCarloEstimator._pinned_walk`).
 The exact fallback is socp (status "socp_fallback").  As in 2D the search
-is good when the null space is small: on jammed frictional spheres (N = 16,
-4-11 null directions) it matches socp to 1e-5, on networks with 30-90 null
-directions it stays 10-200 % above (docs/stability.md, '3D: monte_carlo').
+is good when the null space is small: on jammed frictional spheres (N = 16
+and 32, 3-8 null directions) it is within 1e-3 of socp at the default budget;
+with 17-18 directions 6 of 8 packings are within 1 % at 4 x 25000 moves; with
+90-180 the median excess is 70-100 % (docs/stability.md, '3D: monte_carlo
+against socp').
 
 Null space.  Dense: ``[A ; sum f_n]^T`` by a pivoted QR (rank from the
 diagonal of R, tolerance ``max(shape) eps |R_00|``), about 3-5x faster than
@@ -861,8 +863,9 @@ class MonteCarloEstimator(StabilityEstimator):
 
         Why: the LP start is a vertex whose tangential forces sit at the corners
         of the start_mu box (ratios ~ start_mu = 1e3 with f_t ~ 1e3 f_n, forces
-        of mean 1); measured on N = 32 sphere networks with 15-39 null
-        directions, the search from there ended 6-110 % above socp.  The
+        of mean 1); on three N = 32 sphere networks with 15-39 null
+        directions the default search from there ended 11-110 % above socp,
+        from this walk 21-50 % (at 4 x 25000 moves 1-21 % and 1-12 %).  The
         walk's start is the balanced state closest to uniform normal forces
         (small f_t).  2D keeps the LP vertex (its results stay as they were)."""
         p = self.params
