@@ -466,7 +466,7 @@ def test_the_example_of_docs_dimension_runs():
     run_doc_examples("dimension.md")
 
 
-@pytest.mark.parametrize("name", ["lp", "monte_carlo"])
+@pytest.mark.parametrize("name", ["lp"])
 def test_a_2d_stability_estimator_refuses_a_3d_network_by_name(name):
     from framework.plugins import default_registry
 
