@@ -126,16 +126,18 @@ def test_socp_uses_the_euclidean_cone_not_a_box():
 @pytest.mark.parametrize("seed", [0, 1])
 def test_socp_random_networks_give_checked_certificates(seed):
     """Generic networks with finite mu_min (1.7 and 2.3): an optimal status
-    and a checked certificate.  Seed 0 is one where clarabel's answer at
-    mu_max = 1e6 is inaccurate (rejected) and the estimator steps down by
-    factors of 100 to decide finiteness (at mu = 100, info["mu_top"])."""
+    and a checked certificate.  Seed 0 is one where clarabel's first answer
+    at mu_max = 1e6 (angle form) is inaccurate (rejected): a retry with
+    another formulation decides it (measured: the force form without
+    equilibration, info["decided_by_retry"]), or else the estimator steps
+    down by factors of 100 (info["mu_top"] < 1e6)."""
     net = random_network(seed)
     r = estimator("socp").mu_min(net)
     assert r.status == "optimal" and 0.5 < r.mu_min < 10.0
     assert r.info["mu_lower"] <= r.mu_min
     assert_certificate(net, r, r.mu_min)
     if seed == 0:
-        assert r.info["mu_top"] < 1e6
+        assert r.info["mu_top"] < 1e6 or r.info["decided_by_retry"] >= 1
 
 
 # --------------------------------------------------------------------------

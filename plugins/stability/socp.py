@@ -80,6 +80,7 @@ from __future__ import annotations
 
 import math
 import time
+import types
 import warnings
 
 import numpy as np
@@ -100,8 +101,9 @@ def _import_cvxpy():
     return cvxpy
 
 
-def _clarabel(cp, problem, tol: float) -> bool:
-    """Solve ``problem`` with clarabel at gap/feasibility tolerance ``tol``;
+def _clarabel(cp, problem, tol: float, **settings) -> bool:
+    """Solve ``problem`` with clarabel at gap/feasibility tolerance ``tol``
+    (``settings``: further clarabel settings, e.g. ``equilibrate_enable``);
     False on a solver error.  cvxpy's warm start of clarabel (on by default)
     stalls the interior point near the boundary, so it is off; "Solution may
     be inaccurate" warnings are silenced (callers judge every solution by
@@ -109,7 +111,8 @@ def _clarabel(cp, problem, tol: float) -> bool:
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)
-            problem.solve(solver=cp.CLARABEL, tol_gap_abs=tol, tol_gap_rel=tol, tol_feas=tol, warm_start=False)
+            problem.solve(solver=cp.CLARABEL, tol_gap_abs=tol, tol_gap_rel=tol, tol_feas=tol, warm_start=False,
+                          **settings)
     except cp.error.SolverError:
         return False
     return True
@@ -188,6 +191,25 @@ def _decision_program(cp, prob, form: str = "force"):
 #: 3D: the decision at mu above this uses the angle form of :func:`_decision_program`
 ANGLE_FORM_ABOVE = 100.0
 
+#: the formulations a decision not decided by the first one is retried with, in order:
+#: ``(form, rows scaled to unit norm, clarabel settings)`` (module docstring, "Undecided")
+RETRIES = (("force", True, {}), ("force", False, {"equilibrate_enable": False}), ("angle", False, {}))
+
+#: stop bisecting (status "inexact") once this many frictions were left undecided
+MAX_UNDECIDED = 8
+
+
+def _unit_rows(prob):
+    """``prob`` with every row of its balance matrix scaled to unit Euclidean
+    norm: the same constraints ``A f = 0``, another conditioning for clarabel
+    (the torque rows scale with the radius, the force rows do not)."""
+    import scipy.sparse as sp
+
+    m = prob.matrix.tocsr()
+    norms = np.sqrt(np.asarray(m.multiply(m).sum(axis=1)).ravel())
+    norms[norms == 0.0] = 1.0
+    return types.SimpleNamespace(matrix=(sp.diags(1.0 / norms) @ m).tocsr(), k=prob.k, d=prob.d)
+
 
 def _some_balance(prob, tol: float = 1e-10) -> bool:
     """Whether balancing forces with ``f_n >= 0`` and ``sum f_n = k`` exist,
@@ -248,19 +270,25 @@ class SOCPEstimator(StabilityEstimator):
         p = self.params
         prob = balance_problem(network, frictional=True)
         k, d = prob.k, prob.d
-        programs = {"force": _decision_program(cp, prob, "force")}
+        programs = {("force", False): _decision_program(cp, prob, "force")}
         if d == 3:
-            programs["angle"] = _decision_program(cp, prob, "angle")
+            programs[("angle", False)] = _decision_program(cp, prob, "angle")
         counts = {"solves": 0, "solver_failures": 0, "rejected_inaccurate": 0}
 
-        def decide(value):
-            """``(repaired forces or None, outcome)`` at friction ``value``; outcome is
-            "stable", "unstable" (V < 1/2 in an optimal solve), "rejected" (the forces
-            violate the constraints beyond accept_tolerance) or "failed"."""
+        def program(form, unit):
+            if (form, unit) not in programs:      # built when a retry first needs it
+                programs[(form, unit)] = _decision_program(cp, _unit_rows(prob) if unit else prob, form)
+            return programs[(form, unit)]
+
+        def attempt(value, form, unit, settings):
+            """One clarabel solve of the decision at friction ``value``: ``(repaired forces
+            or None, outcome)``; outcome is "stable", "unstable" (V < 1/2 in an optimal
+            solve), "rejected" (inaccurate: the forces violate the constraints beyond
+            accept_tolerance, or V < 1/2 not optimal) or "failed"."""
             counts["solves"] += 1
-            problem, set_mu, forces = programs["angle" if d == 3 and value > ANGLE_FORM_ABOVE else "force"]
+            problem, set_mu, forces = program(form, unit)
             set_mu(value)
-            if not _clarabel(cp, problem, p.solver_tolerance):
+            if not _clarabel(cp, problem, p.solver_tolerance, **settings):
                 counts["solver_failures"] += 1
                 return None, "failed"
             x, y = forces()                   # y: [f_t] (2D), [f_1 | f_2] (3D)
@@ -287,6 +315,29 @@ class SOCPEstimator(StabilityEstimator):
                 return repair_certificate(prob, np.concatenate([x, 0.0 * y]), p.zero_force,
                                           tangential=False), "stable"
             return repair_certificate(prob, np.concatenate([x, y]), p.zero_force), "stable"
+
+        def decide(value):
+            """``(repaired forces or None, outcome)`` at friction ``value``: the first
+            formulation (force form, or in 3D the angle form above ANGLE_FORM_ABOVE), and
+            when it is neither "stable" nor "unstable" the RETRIES, until one decides.
+            Undecided by all: outcome "rejected" if any solve was inaccurate, else "failed"
+            (never "unstable": an inaccurate solve proves nothing)."""
+            first = "angle" if d == 3 and value > ANGLE_FORM_ABOVE else "force"
+            f, outcome = attempt(value, first, False, {})
+            if outcome in ("stable", "unstable"):
+                return f, outcome
+            seen = outcome
+            for form, unit, settings in RETRIES:
+                if (form == "angle" and d == 2) or (form == first and not unit and not settings):
+                    continue
+                counts["retries"] = counts.get("retries", 0) + 1
+                f, outcome = attempt(value, form, unit, settings)
+                if outcome in ("stable", "unstable"):
+                    counts["decided_by_retry"] = counts.get("decided_by_retry", 0) + 1
+                    return f, outcome
+                seen = "rejected" if "rejected" in (seen, outcome) else outcome
+            counts["undecided"] = counts.get("undecided", 0) + 1
+            return None, seen
 
         def stable(value):
             return decide(value)[0]
@@ -328,18 +379,34 @@ class SOCPEstimator(StabilityEstimator):
             f_best, best, hi = f0, 0.0, 0.0
         # bisection in the angle phi = atan(mu): ~log2(pi / (2 rtol phi*)) solves from
         # [0, atan(mu_max)], against ~log2(mu_max / (rtol mu*)) in mu itself
+        # lo moves only on "unstable" (an optimal solve with V < 1/2); a friction no
+        # formulation decides is kept in `undecided` and splits the bracket: the next
+        # friction halves the widest (in the angle) of the gaps between lo, the undecided
+        # frictions inside (lo, hi), and hi.  Without undecided ones this is the plain
+        # bisection of [lo, hi].
+        undecided = []
         while hi - lo > p.rtol * hi + p.atol:
-            mid = math.tan(0.5 * (math.atan(lo) + math.atan(hi)))
-            if not lo < mid < hi:
+            ends = [lo] + sorted(u for u in undecided if lo < u < hi) + [hi]
+            j = max(range(len(ends) - 1), key=lambda i: math.atan(ends[i + 1]) - math.atan(ends[i]))
+            a, b = ends[j], ends[j + 1]
+            if len(undecided) >= MAX_UNDECIDED or b - a <= p.rtol * hi + p.atol:
                 break
-            f = stable(mid)
+            mid = math.tan(0.5 * (math.atan(a) + math.atan(b)))
+            if not a < mid < b:
+                break
+            f, outcome = decide(mid)
             if f is None:
-                lo = mid
+                if outcome == "unstable":
+                    lo = mid
+                else:
+                    undecided.append(mid)
                 continue
             r = ratio(f)
             if r < best:
                 f_best, best = f, r
             hi = min(mid, r)
+        # decided: converged, or stopped by round-off with no undecided friction left inside
+        decided = hi - lo <= p.rtol * hi + p.atol or not any(lo < u < hi for u in undecided)
         n_center = 0
         if best > lo * (1.0 + 10.0 * p.rtol) + 10.0 * p.atol:
             f_c, n_center = self._center(cp, prob, stable, lo, best)
@@ -351,10 +418,17 @@ class SOCPEstimator(StabilityEstimator):
         fnf, ftf = fnf / total, ftf / total
         cert = check_certificate(network, fnf, ftf)
         # a certificate proves stability only when it balances (the repair leaves ~1e-15)
-        status = "optimal" if (math.isfinite(cert.max_ratio) and cert.min_fn >= 0.0
-                               and cert.residual <= self.CERTIFICATE_RESIDUAL) else "failed"
-        return self.result(cert.max_ratio if status == "optimal" else math.inf, fnf, ftf, status,
-                           time.perf_counter() - t0, cert.residual, {**counts, "mu_lower": lo})
+        checked = (math.isfinite(cert.max_ratio) and cert.min_fn >= 0.0
+                   and cert.residual <= self.CERTIFICATE_RESIDUAL)
+        # "inexact": a checked certificate, but clarabel decided no friction between
+        # mu_lower and the bisection's hi, so it may not be the minimum
+        status = ("optimal" if decided else "inexact") if checked else "failed"
+        info = {**counts, "mu_lower": lo}
+        if not decided:
+            info["undecided"] = [lo, hi]
+            info["undecided_mu"] = sorted(undecided)
+        return self.result(cert.max_ratio if checked else math.inf, fnf, ftf, status,
+                           time.perf_counter() - t0, cert.residual, info)
 
     def _center(self, cp, prob, stable, lo, best):
         """A certificate with a margin: forces strictly inside every cone.
