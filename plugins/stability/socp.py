@@ -195,7 +195,8 @@ ANGLE_FORM_ABOVE = 100.0
 #: ``(form, rows scaled to unit norm, clarabel settings)`` (module docstring, "Undecided")
 RETRIES = (("force", True, {}), ("force", False, {"equilibrate_enable": False}), ("angle", False, {}))
 
-#: stop bisecting (status "inexact") once this many frictions were left undecided
+#: stop bisecting (status "inexact") after this many undecided decisions (a budget: each
+#: costs 1 + len(RETRIES) solves)
 MAX_UNDECIDED = 8
 
 
@@ -336,7 +337,7 @@ class SOCPEstimator(StabilityEstimator):
                     counts["decided_by_retry"] = counts.get("decided_by_retry", 0) + 1
                     return f, outcome
                 seen = "rejected" if "rejected" in (seen, outcome) else outcome
-            counts["undecided"] = counts.get("undecided", 0) + 1
+            counts["undecided_decisions"] = counts.get("undecided_decisions", 0) + 1
             return None, seen
 
         def stable(value):
@@ -389,7 +390,9 @@ class SOCPEstimator(StabilityEstimator):
             ends = [lo] + sorted(u for u in undecided if lo < u < hi) + [hi]
             j = max(range(len(ends) - 1), key=lambda i: math.atan(ends[i + 1]) - math.atan(ends[i]))
             a, b = ends[j], ends[j + 1]
-            if len(undecided) >= MAX_UNDECIDED or b - a <= p.rtol * hi + p.atol:
+            # (a gap narrower than the tolerance is still split while an undecided friction
+            # keeps lo and hi apart: deciding it moves lo or hi past that friction)
+            if len(undecided) >= MAX_UNDECIDED or b - a <= 0.25 * (p.rtol * hi + p.atol):
                 break
             mid = math.tan(0.5 * (math.atan(a) + math.atan(b)))
             if not a < mid < b:
@@ -410,6 +413,14 @@ class SOCPEstimator(StabilityEstimator):
         n_center = 0
         if best > lo * (1.0 + 10.0 * p.rtol) + 10.0 * p.atol:
             f_c, n_center = self._center(cp, prob, stable, lo, best)
+            if f_c is not None and ratio(f_c) < best:
+                f_best, best = f_c, ratio(f_c)
+        if not decided and best > hi * (1.0 + 10.0 * p.rtol) + 10.0 * p.atol:
+            # undecided between lo and hi: frictions just above lo are no help, but hi is
+            # a decided stable friction; center there (3D, measured: the bisection's own
+            # certificates near hi carried 3e-4 of repair noise)
+            f_c, n_hi = self._center(cp, prob, stable, hi, best)
+            n_center += n_hi
             if f_c is not None and ratio(f_c) < best:
                 f_best, best = f_c, ratio(f_c)
         counts["centering_solves"] = n_center
