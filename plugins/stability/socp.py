@@ -411,7 +411,11 @@ class SOCPEstimator(StabilityEstimator):
         # decided: converged, or stopped by round-off with no undecided friction left inside
         decided = hi - lo <= p.rtol * hi + p.atol or not any(lo < u < hi for u in undecided)
         n_center = 0
-        if best > lo * (1.0 + 10.0 * p.rtol) + 10.0 * p.atol:
+        # centering when the certificate is above the lower end by more than the slack:
+        # 10 rtol in 2D (as before); rtol in 3D, where the bisection's certificates were
+        # measured 2e-8 to 1e-7 above mu_lower on random 32-sphere networks
+        slack = 10.0 if d == 2 else 1.0
+        if best > lo * (1.0 + slack * p.rtol) + slack * p.atol:
             f_c, n_center = self._center(cp, prob, stable, lo, best)
             if f_c is not None and ratio(f_c) < best:
                 f_best, best = f_c, ratio(f_c)
@@ -436,7 +440,7 @@ class SOCPEstimator(StabilityEstimator):
         status = ("optimal" if decided else "inexact") if checked else "failed"
         info = {**counts, "mu_lower": lo}
         if not decided:
-            info["undecided"] = [lo, hi]
+            info["undecided"] = [lo, min(hi, best)]
             info["undecided_mu"] = sorted(undecided)
         return self.result(cert.max_ratio if checked else math.inf, fnf, ftf, status,
                            time.perf_counter() - t0, cert.residual, info)
@@ -452,15 +456,19 @@ class SOCPEstimator(StabilityEstimator):
         on P (``sum f_n = |P|``, nothing off P).  A positive margin t
         survives the repair, so the repaired forces have ratio <= mu_c.
         ``mu_c`` steps up from ``lo (1 + 1e-8)`` by factors of 10 in the
-        offset, P is cut harder when the margin is not positive (contacts
-        that must be unloaded at mu_c would pin t to 0), and only a better
+        offset (in 3D by 2, 2 and 2.5 up to 1e-7 first), P is cut harder
+        when the margin is not positive (contacts that must be unloaded at
+        mu_c would pin t to 0), and only a better
         certificate than ``best`` is returned.  Returns ``(forces or None,
         number of max-t programs)``; the stable solves at mu_c count in
         ``info["solves"]``.
         """
         p, k, d = self.params, prob.k, prob.d
         n, f_best, r_best = 0, None, best
-        for rel in (1e-8, 1e-7, 1e-6, 1e-5):
+        # 3D: finer steps below 1e-7 (measured: on the N = 64 bench network seed 2 the
+        # margin at 1e-8 is -9e-10, so mu_min is there to ~1e-9, and 1e-7 is above the
+        # bisection's certificate, which stayed 9e-8 above mu_lower)
+        for rel in (1e-8, 1e-7, 1e-6, 1e-5) if d == 2 else (1e-8, 2e-8, 4e-8, 1e-7, 1e-6, 1e-5):
             mu_c = lo * (1.0 + rel) + p.atol
             if mu_c >= r_best:
                 break
