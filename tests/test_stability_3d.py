@@ -11,13 +11,18 @@ Networks with a known answer, built by hand in a periodic cell
 * the same chain with one sphere lifted out of the plane: its contact
   points are no longer collinear, no self-stress exists, mu_min = inf;
 * random overlapping bidisperse spheres (generic geometry, finite mu_min
-  of order 1-10), where socp is compared with the lp bracket.
+  of order 1-10), where socp is compared with the lp bracket;
+* two stored networks (tests/data/socp_3d_cases.npz, made by
+  tests/data/make_socp_3d_cases.py) on which socp once counted an
+  inaccurate solve as unstable: the N = 64 bench network seed 2 and a
+  jammed N = 16 packing with monte_carlo's checked certificate.
 
 Every tolerance says where it comes from.
 """
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -270,3 +275,100 @@ def test_a_capped_warm_simplex_is_redone_by_interior_point():
         assert b.value == pytest.approx(a.value, abs=1e-9)
         assert b.descent == pytest.approx(a.descent, rel=1e-6)
     assert free.n_capped == 0 and capped.n_capped == 2 and capped.n_ipm == 2
+
+
+# --------------------------------------------------------------------------
+# socp where clarabel's decisions are inaccurate (tests/data/socp_3d_cases.npz)
+# --------------------------------------------------------------------------
+CASES = Path(__file__).parent / "data" / "socp_3d_cases.npz"
+
+
+def stored_network(name):
+    """A network of tests/data/socp_3d_cases.npz, field by field."""
+    z = np.load(CASES)
+    fields = {key.split("/", 1)[1]: z[key] for key in z.files if key.startswith(name + "/")
+              and not key.startswith(name + "/mc_")}
+    fields["min_contacts"] = int(fields["min_contacts"])
+    return ContactNetwork(**fields)
+
+
+def assert_inside(r, proof):
+    """socp's value inside lp_pyramid's proven bracket: above its lower end (a
+    proof; 1e-8 relative, the LP's tolerance) and at most its checked
+    certificate (1e-8: socp's rtol, which is far below the bracket's width,
+    1/cos(pi/K) - 1 = 2e-2 at K = 16).  socp's own lower end (a clarabel
+    decision) must not pass its own certificate, nor lp_pyramid's."""
+    assert proof.info["mu_lower"] <= r.mu_min * (1 + 1e-8)
+    assert r.mu_min <= proof.mu_min * (1 + 1e-8)
+    assert r.info["mu_lower"] <= min(r.mu_min, proof.mu_min) * (1 + 1e-12)
+
+
+def test_socp_is_inside_the_proven_bracket_where_a_decision_is_inaccurate():
+    """The N = 64 bench network seed 2 (`bench_mu_min_3d.py:sphere_network(64, 2)`):
+    the first bisection step, mu = 0.9999, is stable (V = 156) but clarabel's
+    force-form answer is "optimal_inaccurate" with a balance residual 2.5e-7
+    of max f_n, rejected.  socp counted it unstable and returned 0.9999
+    "optimal"; the proven bracket (K = 16) is [0.3884, 0.3961].  Now the retry
+    with unit-norm balance rows decides it (residual 3e-11) and socp gives
+    0.39306660 (measured, 1.8e-8 above its lower end), inside the bracket.
+    Either that, or a status that does not claim optimality.  ~7 s (socp
+    2-4 s, lp_pyramid 2-3.5 s)."""
+    net = stored_network("bench64s2")
+    r = estimator("socp").mu_min(net)
+    proof = estimator("lp_pyramid", facets=16).mu_min(net)
+    assert_certificate(net, r, r.mu_min)
+    assert r.status in ("optimal", "inexact")
+    if r.status == "optimal":
+        assert_inside(r, proof)
+    else:
+        assert proof.info["mu_lower"] <= r.mu_min * (1 + 1e-8)
+
+
+def test_socp_agrees_with_monte_carlo_on_a_jammed_packing():
+    """Cundall-Strack spheres at jamming onset (N = 16, mu = 0.3, trial 0):
+    monte_carlo's stored certificate, checked here, has ratio 0.28659221620.
+    socp returned 0.2865956 (1.2e-5 above it): near mu_min clarabel's stable
+    answers violate the cones by 1-2.4e-8 (> accept_tolerance 1e-8) and were
+    counted unstable, pushing mu_lower past the certificate.  Now they are
+    retried (the angle form or unit rows decide them) and socp must agree:
+    not above the certificate by more than its rtol (1e-8; measured 4.3e-9,
+    the final certificate's repair noise) and its lower end not above it at
+    all (1e-12: rounding; measured 1.6e-9 below)."""
+    z = np.load(CASES)
+    net = stored_network("jammed16")
+    mc = check_certificate(net, z["jammed16/mc_f_n"], z["jammed16/mc_f_t"])
+    assert mc.residual < 1e-12 and mc.min_fn >= 0.0
+    assert mc.max_ratio == pytest.approx(0.28659221620, abs=1e-11)
+    r = estimator("socp").mu_min(net)
+    assert r.status == "optimal"
+    assert_certificate(net, r, r.mu_min)
+    assert r.mu_min <= mc.max_ratio * (1 + SOCP_RTOL)
+    assert r.info["mu_lower"] <= mc.max_ratio * (1 + 1e-12)
+
+
+@pytest.mark.parametrize("seed", range(3, 13))
+def test_socp_is_inside_the_proven_bracket_on_random_networks(seed):
+    """Ten more random 32-sphere networks (mu_min 1.2-14): socp is a checked
+    certificate inside lp_pyramid's bracket (K = 16, assert_inside), whatever
+    its status.  Measured: 8 of 10 "optimal", within 1e-8 of their own lower
+    end; seeds 6 and 12 "inexact": every formulation's answer just above the
+    lower end is "optimal_inaccurate" and rejected, and the undecided
+    interval info["undecided"] = [mu_lower, hi] (3.1e-6 and 7.1e-8 relative
+    wide) lies inside the bracket, with the certificate at its top (seed 6)
+    or 8e-7 above it (seed 12).  Before the fix both were "optimal" with
+    mu_lower above a stable decision (seed 6: above socp's own value).
+    ~1-4 s each."""
+    net = random_network(seed)
+    r = estimator("socp").mu_min(net)
+    proof = estimator("lp_pyramid", facets=16).mu_min(net)
+    assert_certificate(net, r, r.mu_min)
+    assert r.status in ("optimal", "inexact")
+    assert_inside(r, proof)
+    if r.status == "inexact":
+        lo, hi = r.info["undecided"]
+        assert proof.info["mu_lower"] <= hi * (1 + 1e-8) and lo <= proof.mu_min
+        assert lo <= hi <= r.mu_min * (1 + 1e-12)
+    else:
+        # exact to its rtol: the bisection's gap (rtol) plus the centering's offset
+        # (lo (1 + 1e-8) when it succeeds): 2 rtol; measured up to 9.1e-9
+        assert r.mu_min <= r.info["mu_lower"] * (1 + 2 * SOCP_RTOL)
