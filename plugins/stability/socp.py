@@ -23,10 +23,12 @@ except where clarabel's accuracy in 3D asked for more (measured on random
   (``f_n = cos(phi) a``, ``f_t = sin(phi) b``), below it in the forces;
 * a solve's violations are measured relative to its largest f_n (in 2D the
   program's bound f_n <= 1 makes the absolute test the same thing);
-* when the decision at mu_max is inaccurate (rejected) or fails, it is
-  retried at mu_max / 100, / 10^4, ... down to 1 (stable there is stable at
-  mu_max; ``info["mu_top"]`` is the friction that decided it); unstable at
-  such a lower mu decides nothing above it and the status is "failed".
+* when no formulation decides at mu_max (see "Undecided" below; at 1e6 the
+  angle form's answer is often inaccurate, the force form without
+  equilibration decides), it is retried at mu_max / 100, / 10^4, ... down
+  to 1 (stable there is stable at mu_max; ``info["mu_top"]`` is the
+  friction that decided it); unstable at such a lower mu decides nothing
+  above it and the status is "failed".
 
 In both dimensions a certificate whose checked residual exceeds
 ``CERTIFICATE_RESIDUAL`` = 1e-10 of max f_n is "failed", never "optimal"
@@ -54,6 +56,50 @@ the cones by ~1e-6 with V ~ 70 (measured at N = 128); counting them stable
 moved the bracket ~1e-7 below the exact mu_min, so they are rejected unless
 their violations are small.
 
+Undecided.  A rejected solve is not a proof of anything: it is neither
+stable nor unstable.  (Counting it unstable, as this estimator once did,
+moved the bisection's lower end past the true mu_min while the status
+stayed "optimal": on the N = 64 network seed 2 of
+benchmarks/bench_mu_min_3d.py the very first step, mu = 0.9999 with
+V = 156, had a balance residual 2.5e-7 of max f_n, and socp returned 0.9999
+against lp_pyramid's proven [0.3884, 0.3961]; on a jammed N = 16 packing
+cone violations of 1-2.4e-8 just above mu_min left it 1.2e-5 above
+monte_carlo's checked certificate.)  Only an *optimal* solve with V < 1/2
+counts as unstable.  Any other answer ("rejected", or a solver failure) is
+retried with the formulations of ``RETRIES`` in turn until one decides:
+
+* ``null``: the program over ``f = N c``, N an orthonormal basis of the
+  self-stresses (SVD of the dense balance matrix, computed once, when first
+  needed): no equality constraints, balance exact to round-off.  Measured:
+  it decides where all the others are "optimal_inaccurate" (jammed 16-sphere
+  packings, 2-10 null directions, just above mu_lower), and it is too slow
+  to be the first form on overcompressed networks (N = 64 bench network,
+  180 directions: 47 s against 3 s);
+* the force form with every balance row scaled to unit norm
+  (:func:`_unit_rows`: same constraints, other conditioning; it decides the
+  0.9999 step above, residual 3e-11);
+* the force form without clarabel's equilibration (it decides mu = 1e6 on
+  random 32-sphere networks where the angle form is inaccurate);
+* in 3D the angle form.
+
+A friction none decides is *undecided*: lo does not move, and the
+bisection goes on in the widest gap (in the angle) between lo, the
+undecided frictions inside (lo, hi), and hi (without undecided frictions,
+the plain bisection, unchanged).  Deciding a friction on either side of an
+undecided one makes it irrelevant, since V is non-decreasing.  The forces
+of a rejected solve are still repaired: if they pass the certificate test
+they lower hi to their ratio, and they serve as the support of centering.
+If undecided frictions still separate lo from hi when the gaps are below a
+quarter of the tolerance, or after ``MAX_UNDECIDED`` of them, the status is
+"inexact": mu_min is still the checked certificate (an upper bound),
+``info["undecided"] = [mu_lower, hi]`` is the interval clarabel could not
+decide (hi: the smallest friction decided stable, or the certificate if
+lower) and ``info["undecided_mu"]`` the undecided frictions.  Without the
+null form, 2 of 10 random 32-sphere networks and 3 of 6 jammed 16-sphere
+packings ended "inexact" (intervals 2e-8 to 3e-6 relative); with it, none
+(measured).  ``info``: ``retries`` (solves after the first),
+``decided_by_retry``, ``undecided_decisions``, ``rejected_certificates``.
+
 Certificate.  Each stable solve is repaired into exact forces
 (:func:`framework.physics.balance.repair_certificate`): contacts with
 ``|f_n| <= zero_force`` of the largest normal force and ``|f_t| <= 1e-6`` of
@@ -61,17 +107,34 @@ it are set to zero, and the balance residual this leaves (of the order of
 the solver tolerance) is removed by the least-norm correction on the
 remaining contacts (sparse LSQR); contacts the correction leaves at a tiny
 negative f_n are unloaded too.  At mu = 0 the repair uses the f_n columns
-only, so a network stable without friction gets exactly 0.  The returned mu_min is the largest
-``||f_t||/f_n`` of the best repaired forces, checked by
-:func:`framework.physics.balance.check_certificate`; the bisection's lower end is
-``info["mu_lower"]`` (a solver decision, not a proof).
+only, so a network stable without friction gets exactly 0.  The returned
+mu_min is the largest ``||f_t||/f_n`` of the best repaired forces, checked
+by :func:`framework.physics.balance.check_certificate`; the bisection's
+lower end is ``info["mu_lower"]``, the largest friction an optimal solve
+called unstable (a solver decision, not a proof).
 
 Bisection in the angle ``atan(mu)`` over ``[0, atan(mu_max)]`` to ``rtol``
 in mu: a stable solve moves ``hi`` to ``min(mu, own ratio)`` (a Dinkelbach
 jump).  A final centering step (:meth:`SOCPEstimator._center`) removes the
-solver noise from the certificate.  mu = 0 is tried first (normal
-forces alone); no stable solve at ``mu_max`` gives mu_min = inf (status
-"infeasible").
+solver noise from the certificate when it is more than 10 rtol (2D) or
+rtol (3D) above the lower end; in 3D the bisection's certificates were
+measured 2e-8 to 1e-7 above mu_lower, 1e-8 after centering, and its
+margin program is also solved over ``f = N c`` (:func:`_margin_null`) when
+the force variables give no positive margin.  When the bracket stays
+undecided, centering is tried at hi too.  The certificate can remain above
+mu_lower by more than rtol where the stable decisions themselves are off:
+accept_tolerance (1e-8 of max f_n) admits cone violations worth ~1e-7 in mu
+on lightly loaded contacts (measured up to 2.2e-7 on jammed 16-sphere
+packings; 3.2e-7 in 2D on the N = 30 network of the tests, as before).  mu = 0 is tried
+first (normal forces alone); no stable solve at ``mu_max`` gives mu_min =
+inf (status "infeasible").  Status "optimal": a checked certificate and
+``mu_lower`` within rtol of the bisection's hi.
+
+Reproduce (the bisection trace of both networks above, each friction with
+its formulation, clarabel status, V and outcome, against lp_pyramid and
+the stored monte_carlo certificate)::
+
+    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/socp_trace.py
 
 cvxpy is imported inside :meth:`SOCPEstimator.mu_min`, so this module
 imports without it; a missing cvxpy is a clear ImportError there.
@@ -152,8 +215,30 @@ def _decision_program(cp, prob, form: str = "force"):
     angle form solves; near mu_min ~ 8 the angle form's answers are
     "optimal_inaccurate" with balance residuals ~3e-7 of max f_n where the
     force form's are optimal to 1e-10.  Hence the estimator uses the force
-    form up to :data:`ANGLE_FORM_ABOVE` and the angle form above it."""
+    form up to :data:`ANGLE_FORM_ABOVE` and the angle form above it.
+    ``form = "null"`` (both dimensions, a retry only, see :data:`RETRIES`):
+    the variables are the coordinates c of ``f = N c`` in an orthonormal
+    null-space basis N of ``prob.matrix`` (``prob.null_space()``), with
+    ``f_n <= 1`` and the cones; ``prob`` must then be a
+    :class:`framework.physics.balance.BalanceProblem`."""
     k, d = prob.k, prob.d
+    if form == "null":
+        # f = N c over an orthonormal null-space basis of A (SVD, dense): balance holds
+        # to round-off by construction and the program has no equality constraints
+        basis = prob.null_space()
+        c = cp.Variable(basis.shape[1])
+        mu = cp.Parameter(nonneg=True)
+        fn, ft = basis[:k] @ c, [basis[(1 + i) * k:(2 + i) * k] @ c for i in range(d - 1)]
+        cone = cp.abs(ft[0]) <= mu * fn if d == 2 else cp.SOC(mu * fn, cp.vstack(ft), axis=0)
+        problem = cp.Problem(cp.Maximize(cp.sum(fn)), [fn <= 1, cone])
+
+        def set_mu(value):
+            mu.value = value
+
+        def forces():
+            return (None, None) if c.value is None else (basis[:k] @ c.value, basis[k:] @ c.value)
+
+        return problem, set_mu, forces
     if form == "force":
         fn, ft = cp.Variable(k), _tangential_variable(cp, k, d)
         mu = cp.Parameter(nonneg=True)
@@ -193,7 +278,8 @@ ANGLE_FORM_ABOVE = 100.0
 
 #: the formulations a decision not decided by the first one is retried with, in order:
 #: ``(form, rows scaled to unit norm, clarabel settings)`` (module docstring, "Undecided")
-RETRIES = (("force", True, {}), ("force", False, {"equilibrate_enable": False}), ("angle", False, {}))
+RETRIES = (("null", False, {}), ("force", True, {}), ("force", False, {"equilibrate_enable": False}),
+           ("angle", False, {}))
 
 #: stop bisecting (status "inexact") after this many undecided decisions (a budget: each
 #: costs 1 + len(RETRIES) solves)
@@ -239,6 +325,64 @@ def _magnitude(y: np.ndarray, k: int, d: int) -> np.ndarray:
     return np.abs(y) if d == 2 else np.hypot(y[:k], y[k:])
 
 
+class _LazyBasis:
+    """The null-space basis of ``prob``'s balance matrix, computed on first use."""
+
+    def __init__(self, prob):
+        self.prob, self.value = prob, None
+
+    def __call__(self):
+        if self.value is None:
+            self.value = self.prob.null_space()
+        return self.value
+
+
+def _margin_forces(cp, prob, keep, mu_c, tol, basis):
+    """Centering's program on the support ``keep`` (:meth:`SOCPEstimator._center`), in the
+    forces: ``max t`` with ``||f_t|| + t <= mu_c f_n`` on ``keep``, nothing off it; the
+    backbone vector of its forces, or None without a positive margin."""
+    k, d = prob.k, prob.d
+    fn, ft, t = cp.Variable(keep.size), _tangential_variable(cp, keep.size, d), cp.Variable()
+    sub = prob.matrix[:, np.concatenate([c * k + keep for c in range(d)])]
+    problem = cp.Problem(cp.Maximize(t), [sub @ _stack(cp, fn, ft, d) == 0, cp.sum(fn) == keep.size,
+                                          fn >= 0, t <= 1, _coulomb(cp, ft, mu_c * fn - t, d)])
+    if not _clarabel(cp, problem, tol):
+        return None
+    if problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or t.value is None or not t.value > 0.0:
+        return None
+    g = np.zeros(d * k)
+    g[keep] = fn.value
+    for c, comp in enumerate(np.asarray(ft.value).reshape(d - 1, keep.size)):
+        g[(1 + c) * k + keep] = comp
+    return g
+
+
+def _margin_null(cp, prob, keep, mu_c, tol, basis):
+    """:func:`_margin_forces` written over ``f = N c`` (``basis()``: the orthonormal
+    null-space basis N): balance holds by construction, contacts off ``keep`` are
+    held at zero force by equalities on c."""
+    k, d = prob.k, prob.d
+    big = basis()
+    if big.shape[1] == 0:
+        return None
+    rows = np.concatenate([c * k + keep for c in range(d)])
+    off = np.setdiff1d(np.arange(d * k), rows)
+    c, t = cp.Variable(big.shape[1]), cp.Variable()
+    fn = big[keep] @ c
+    ft = cp.vstack([big[(1 + i) * k + keep] @ c for i in range(d - 1)])
+    constraints = [cp.sum(fn) == keep.size, fn >= 0, t <= 1, cp.SOC(mu_c * fn - t, ft, axis=0)]
+    if off.size:
+        constraints.append(big[off] @ c == 0)
+    problem = cp.Problem(cp.Maximize(t), constraints)
+    if not _clarabel(cp, problem, tol):
+        return None
+    if problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or t.value is None or not t.value > 0.0:
+        return None
+    g = np.zeros(d * k)
+    g[rows] = big[rows] @ c.value
+    return g
+
+
 class SOCPEstimator(StabilityEstimator):
     """mu_min by bisection over bounded second-order-cone programs (module docstring)."""
 
@@ -278,6 +422,9 @@ class SOCPEstimator(StabilityEstimator):
 
         def program(form, unit):
             if (form, unit) not in programs:      # built when a retry first needs it
+                if form == "null" and prob.null_space().shape[1] == 0:
+                    programs[(form, unit)] = None     # no self-stress: unstable at every mu
+                    return None
                 programs[(form, unit)] = _decision_program(cp, _unit_rows(prob) if unit else prob, form)
             return programs[(form, unit)]
 
@@ -286,6 +433,8 @@ class SOCPEstimator(StabilityEstimator):
             or None, outcome)``; outcome is "stable", "unstable" (V < 1/2 in an optimal
             solve), "rejected" (inaccurate: the forces violate the constraints beyond
             accept_tolerance, or V < 1/2 not optimal) or "failed"."""
+            if program(form, unit) is None:
+                return None, "unstable"
             counts["solves"] += 1
             problem, set_mu, forces = program(form, unit)
             set_mu(value)
@@ -309,7 +458,12 @@ class SOCPEstimator(StabilityEstimator):
             scale = max(1.0, float(np.max(x))) if d == 2 else float(np.max(x))
             if viol > p.accept_tolerance * scale:
                 counts["rejected_inaccurate"] += 1
-                return None, "rejected"
+                if value == 0.0:
+                    return None, "rejected"
+                # not a decision at `value`; its repaired forces are returned all the same:
+                # a support for centering, and a certificate at their own ratio if they
+                # pass certified()
+                return repair_certificate(prob, np.concatenate([x, y]), p.zero_force), "rejected"
             if value == 0.0:
                 # stable without friction: normal forces alone, repaired over the f_n
                 # columns (the tangential components are round-off)
@@ -327,7 +481,7 @@ class SOCPEstimator(StabilityEstimator):
             f, outcome = attempt(value, first, False, {})
             if outcome in ("stable", "unstable"):
                 return f, outcome
-            seen = outcome
+            seen, candidates = outcome, [f]
             for form, unit, settings in RETRIES:
                 if (form == "angle" and d == 2) or (form == first and not unit and not settings):
                     continue
@@ -337,11 +491,29 @@ class SOCPEstimator(StabilityEstimator):
                     counts["decided_by_retry"] = counts.get("decided_by_retry", 0) + 1
                     return f, outcome
                 seen = "rejected" if "rejected" in (seen, outcome) else outcome
+                candidates.append(f)
             counts["undecided_decisions"] = counts.get("undecided_decisions", 0) + 1
-            return None, seen
+            # undecided: the best checked certificate among the rejected solves, if any
+            candidates = [g for g in candidates if g is not None]
+            return (min(candidates, key=ratio) if candidates else None), seen
 
         def stable(value):
-            return decide(value)[0]
+            f, outcome = decide(value)
+            return f if outcome == "stable" else None
+
+        def support(value):
+            """Forces of a solve at ``value`` with V >= 1/2, stable or rejected (centering's
+            support; centering certifies its own forces)."""
+            f, outcome = decide(value)
+            return f if outcome in ("stable", "rejected") else None
+
+        def certified(g):
+            """Whether repaired forces are a certificate: f_n >= 0, balanced to
+            CERTIFICATE_RESIDUAL of max f_n (what the final check asks of "optimal")."""
+            gn = g[:k]
+            top_fn = float(np.max(gn))
+            return (float(np.min(gn)) >= 0.0 and top_fn > 0.0
+                    and float(np.max(np.abs(prob.matrix @ g))) <= self.CERTIFICATE_RESIDUAL * top_fn)
 
         def ratio(f):
             return friction_ratio(f[:k], _components(f, k, d))
@@ -354,6 +526,7 @@ class SOCPEstimator(StabilityEstimator):
                                time.perf_counter() - t0, math.nan,
                                {**counts, "reason": "no balancing forces with f_n >= 0, sum f_n > 0 (LP)"})
         f_best, outcome = decide(p.mu_max)
+        f_best = f_best if outcome == "stable" else None
         top = p.mu_max
         while d == 3 and f_best is None and outcome in ("rejected", "failed") and top > 1.0:
             # 3D: near mu_max = 1e6 clarabel's answers can be inaccurate (balance residual
@@ -363,6 +536,7 @@ class SOCPEstimator(StabilityEstimator):
             # "unstable" there decides nothing about (top, mu_max]: that stays "failed".
             top = max(top / 100.0, 1.0)
             f_best, outcome = decide(top)
+            f_best = f_best if outcome == "stable" else None
             if f_best is None and outcome == "unstable":
                 outcome = f"undecided above mu = {top:g}, unstable at it"
         if d == 3:
@@ -385,48 +559,58 @@ class SOCPEstimator(StabilityEstimator):
         # friction halves the widest (in the angle) of the gaps between lo, the undecided
         # frictions inside (lo, hi), and hi.  Without undecided ones this is the plain
         # bisection of [lo, hi].
-        undecided = []
+        undecided, decided = [], True
         while hi - lo > p.rtol * hi + p.atol:
             ends = [lo] + sorted(u for u in undecided if lo < u < hi) + [hi]
             j = max(range(len(ends) - 1), key=lambda i: math.atan(ends[i + 1]) - math.atan(ends[i]))
             a, b = ends[j], ends[j + 1]
             # (a gap narrower than the tolerance is still split while an undecided friction
             # keeps lo and hi apart: deciding it moves lo or hi past that friction)
-            if len(undecided) >= MAX_UNDECIDED or b - a <= 0.25 * (p.rtol * hi + p.atol):
+            if len(ends) > 2 and (len(undecided) >= MAX_UNDECIDED or b - a <= 0.25 * (p.rtol * hi + p.atol)):
+                decided = False
                 break
             mid = math.tan(0.5 * (math.atan(a) + math.atan(b)))
             if not a < mid < b:
+                # round-off: as before when nothing undecided is left inside
+                decided = len(ends) == 2
                 break
             f, outcome = decide(mid)
-            if f is None:
+            if outcome != "stable":
                 if outcome == "unstable":
                     lo = mid
-                else:
-                    undecided.append(mid)
+                    continue
+                undecided.append(mid)
+                if f is not None and ratio(f) < hi and certified(f):
+                    # a checked certificate from a rejected solve: stable at its ratio
+                    # (proven), though mid itself stays undecided unless it is above it
+                    counts["rejected_certificates"] = counts.get("rejected_certificates", 0) + 1
+                    hi = ratio(f)
+                    if hi < best:
+                        f_best, best = f, hi
                 continue
             r = ratio(f)
             if r < best:
                 f_best, best = f, r
             hi = min(mid, r)
-        # decided: converged, or stopped by round-off with no undecided friction left inside
-        decided = hi - lo <= p.rtol * hi + p.atol or not any(lo < u < hi for u in undecided)
         n_center = 0
         # centering when the certificate is above the lower end by more than the slack:
         # 10 rtol in 2D (as before); rtol in 3D, where the bisection's certificates were
         # measured 2e-8 to 1e-7 above mu_lower on random 32-sphere networks
         slack = 10.0 if d == 2 else 1.0
         if best > lo * (1.0 + slack * p.rtol) + slack * p.atol:
-            f_c, n_center = self._center(cp, prob, stable, lo, best)
+            f_c, n_center = self._center(cp, prob, support, lo, best)
             if f_c is not None and ratio(f_c) < best:
                 f_best, best = f_c, ratio(f_c)
         if not decided and best > hi * (1.0 + 10.0 * p.rtol) + 10.0 * p.atol:
             # undecided between lo and hi: frictions just above lo are no help, but hi is
             # a decided stable friction; center there (3D, measured: the bisection's own
             # certificates near hi carried 3e-4 of repair noise)
-            f_c, n_hi = self._center(cp, prob, stable, hi, best)
+            f_c, n_hi = self._center(cp, prob, support, hi, best)
             n_center += n_hi
             if f_c is not None and ratio(f_c) < best:
                 f_best, best = f_c, ratio(f_c)
+        if not decided and best - lo <= p.rtol * best + p.atol:
+            decided, hi = True, best      # centering certified a friction within rtol of lo
         counts["centering_solves"] = n_center
         fnf, ftf = prob.split(f_best)
         total = float(np.sum(fnf))
@@ -465,6 +649,7 @@ class SOCPEstimator(StabilityEstimator):
         """
         p, k, d = self.params, prob.k, prob.d
         n, f_best, r_best = 0, None, best
+        basis = _LazyBasis(prob)
         # 3D: finer steps below 1e-7 (measured: on the N = 64 bench network seed 2 the
         # margin at 1e-8 is -9e-10, so mu_min is there to ~1e-9, and 1e-7 is above the
         # bisection's certificate, which stayed 9e-8 above mu_lower)
@@ -477,27 +662,21 @@ class SOCPEstimator(StabilityEstimator):
                 continue
             for cut in (p.zero_force, 1e-6, 1e-4):
                 keep = np.flatnonzero(f[:k] > cut * float(np.max(f[:k])))
-                fn, ft, t = cp.Variable(keep.size), _tangential_variable(cp, keep.size, d), cp.Variable()
-                sub = prob.matrix[:, np.concatenate([c * k + keep for c in range(d)])]
-                problem = cp.Problem(cp.Maximize(t), [sub @ _stack(cp, fn, ft, d) == 0, cp.sum(fn) == keep.size,
-                                                      fn >= 0, t <= 1, _coulomb(cp, ft, mu_c * fn - t, d)])
-                n += 1
-                if not _clarabel(cp, problem, p.solver_tolerance):
-                    continue
-                if problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or t.value is None \
-                        or not t.value > 0.0:
-                    continue
-                # judged by the repaired forces alone (an exact certificate whatever the status)
-                g = np.zeros(d * k)
-                g[keep] = fn.value
-                for c, comp in enumerate(np.asarray(ft.value).reshape(d - 1, keep.size)):
-                    g[(1 + c) * k + keep] = comp
-                g = repair_certificate(prob, g, p.zero_force)
-                r = friction_ratio(g[:k], _components(g, k, d))
-                if r < r_best:
-                    f_best, r_best = g, r
-                if r <= mu_c:
-                    return f_best, n
+                # 3D: the same program over f = N c when the force variables give no margin
+                # (measured on jammed 16-sphere packings: t ~ -2e-8 "optimal_inaccurate" in
+                # the forces, a positive margin in the null space)
+                for margin in (_margin_forces, _margin_null) if d == 3 else (_margin_forces,):
+                    n += 1
+                    g = margin(cp, prob, keep, mu_c, p.solver_tolerance, basis)
+                    if g is None:
+                        continue
+                    # judged by the repaired forces alone (an exact certificate whatever the status)
+                    g = repair_certificate(prob, g, p.zero_force)
+                    r = friction_ratio(g[:k], _components(g, k, d))
+                    if r < r_best:
+                        f_best, r_best = g, r
+                    if r <= mu_c:
+                        return f_best, n
         return f_best, n
 
 
