@@ -309,8 +309,8 @@ def test_socp_is_inside_the_proven_bracket_where_a_decision_is_inaccurate():
     force-form answer is "optimal_inaccurate" with a balance residual 2.5e-7
     of max f_n, rejected.  socp counted it unstable and returned 0.9999
     "optimal"; the proven bracket (K = 16) is [0.3884, 0.3961].  Now the retry
-    with unit-norm balance rows decides it (residual 3e-11) and socp gives
-    0.39306660 (measured, 1.8e-8 above its lower end), inside the bracket.
+    in the null-space form decides it and socp gives 0.39306660 (measured,
+    8.7e-9 above its lower end), inside the bracket.
     Either that, or a status that does not claim optimality.  ~7 s (socp
     2-4 s, lp_pyramid 2-3.5 s)."""
     net = stored_network("bench64s2")
@@ -330,10 +330,10 @@ def test_socp_agrees_with_monte_carlo_on_a_jammed_packing():
     socp returned 0.2865956 (1.2e-5 above it): near mu_min clarabel's stable
     answers violate the cones by 1-2.4e-8 (> accept_tolerance 1e-8) and were
     counted unstable, pushing mu_lower past the certificate.  Now they are
-    retried (the angle form or unit rows decide them) and socp must agree:
-    not above the certificate by more than its rtol (1e-8; measured 4.3e-9,
-    the final certificate's repair noise) and its lower end not above it at
-    all (1e-12: rounding; measured 1.6e-9 below)."""
+    retried (the null-space form decides them) and socp must agree: not
+    above the certificate by more than its rtol (1e-8; measured 3.8e-9, the
+    final certificate's repair noise) and its lower end not above it at all
+    (1e-12: rounding; measured 1.7e-9 below)."""
     z = np.load(CASES)
     net = stored_network("jammed16")
     mc = check_certificate(net, z["jammed16/mc_f_n"], z["jammed16/mc_f_t"])
@@ -349,15 +349,14 @@ def test_socp_agrees_with_monte_carlo_on_a_jammed_packing():
 @pytest.mark.parametrize("seed", range(3, 13))
 def test_socp_is_inside_the_proven_bracket_on_random_networks(seed):
     """Ten more random 32-sphere networks (mu_min 1.2-14): socp is a checked
-    certificate inside lp_pyramid's bracket (K = 16, assert_inside), whatever
-    its status.  Measured: 8 of 10 "optimal", within 1e-8 of their own lower
-    end; seeds 6 and 12 "inexact": every formulation's answer just above the
-    lower end is "optimal_inaccurate" and rejected, and the undecided
-    interval info["undecided"] = [mu_lower, hi] (3.1e-6 and 7.1e-8 relative
-    wide) lies inside the bracket, with the certificate at its top (seed 6)
-    or 8e-7 above it (seed 12).  Before the fix both were "optimal" with
-    mu_lower above a stable decision (seed 6: above socp's own value).
-    ~1-4 s each."""
+    certificate inside lp_pyramid's bracket (K = 16, assert_inside).
+    "optimal": within 2 rtol of its own lower end (measured: all 10, up to
+    1.1e-8; 23 decisions over the ten were decided by a retry, in 28
+    retried solves).  "inexact" is allowed, with its undecided interval inside the
+    bracket and below the value (without the null-space retry, seeds 6 and
+    12 were, at 3.1e-6 and 7.1e-8 relative).  Before the fix seed 6 came out
+    "optimal" at 4.7187425, 1.9e-5 above today's 4.7186543, with mu_lower
+    above its own value.  ~1-2 s each."""
     net = random_network(seed)
     r = estimator("socp").mu_min(net)
     proof = estimator("lp_pyramid", facets=16).mu_min(net)
@@ -370,5 +369,5 @@ def test_socp_is_inside_the_proven_bracket_on_random_networks(seed):
         assert lo <= hi <= r.mu_min * (1 + 1e-12)
     else:
         # exact to its rtol: the bisection's gap (rtol) plus the centering's offset
-        # (lo (1 + 1e-8) when it succeeds): 2 rtol; measured up to 9.1e-9
+        # (lo (1 + 1e-8) when it succeeds): 2 rtol; measured up to 1.1e-8
         assert r.mu_min <= r.info["mu_lower"] * (1 + 2 * SOCP_RTOL)
