@@ -371,3 +371,27 @@ def test_socp_is_inside_the_proven_bracket_on_random_networks(seed):
         # exact to its rtol: the bisection's gap (rtol) plus the centering's offset
         # (lo (1 + 1e-8) when it succeeds): 2 rtol; measured up to 1.1e-8
         assert r.mu_min <= r.info["mu_lower"] * (1 + 2 * SOCP_RTOL)
+
+
+def test_socp_left_undecided_says_inexact_not_optimal(monkeypatch):
+    """The honest end of the undecided path, forced: without retries and with
+    no budget for undecided frictions, the first rejected decision inside
+    (mu_lower, hi) on the jammed packing stops the bisection.  The status is
+    then "inexact", never "optimal"; mu_min is still a checked certificate;
+    info["undecided"] = [mu_lower, hi] holds the true value: mu_lower not
+    above monte_carlo's certificate (1e-12, rounding), hi not above socp's
+    own certificate (1e-12)."""
+    import plugins.stability.socp as socp_module
+
+    monkeypatch.setattr(socp_module, "RETRIES", ())
+    monkeypatch.setattr(socp_module, "MAX_UNDECIDED", 0)
+    z = np.load(CASES)
+    net = stored_network("jammed16")
+    mc = check_certificate(net, z["jammed16/mc_f_n"], z["jammed16/mc_f_t"]).max_ratio
+    r = estimator("socp").mu_min(net)
+    assert r.status == "inexact"
+    assert_certificate(net, r, r.mu_min)
+    lo, hi = r.info["undecided"]
+    assert lo == r.info["mu_lower"] and lo <= mc * (1 + 1e-12)
+    assert lo < hi <= r.mu_min * (1 + 1e-12)
+    assert r.info["undecided_mu"] and all(u > lo for u in r.info["undecided_mu"])
