@@ -316,7 +316,11 @@ class MuMinResult:
     mu_min: float
     f_n: np.ndarray
     f_t: np.ndarray
-    status: str  # "optimal" | "infeasible" | "approximate"
+    # "optimal" (an exact method, decided to its rtol), "infeasible" (mu_min = inf, proven),
+    # "approximate" (a search's checked certificate: an upper bound), "inexact" (an exact
+    # method left frictions undecided: a checked upper bound, info gives the undecided
+    # interval), "failed" (no checked certificate), or an estimator's own documented status
+    status: str
     seconds: float
     residual: float
     info: dict = field(default_factory=dict)
