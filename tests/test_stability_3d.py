@@ -346,6 +346,26 @@ def test_socp_agrees_with_monte_carlo_on_a_jammed_packing():
     assert r.info["mu_lower"] <= mc.max_ratio * (1 + 1e-12)
 
 
+def test_a_badly_scaled_retry_at_large_mu_does_not_prove_a_jammed_network_unstable():
+    """Cundall-Strack spheres at jamming onset (N = 32, mu = 1, trial 1, with
+    free spins: N_c = 53 < 2N' = 54).  monte_carlo's stored certificate has
+    ratio 0.912; lp_pyramid (K = 16) proves [0.9046, 0.9199].  At mu_top =
+    1e6 the angle form's answer was rejected and the null-space retry, in
+    force variables (the badly scaled form the angle form replaces above
+    100), came back "optimal" with V < 1/2: socp said "infeasible".  Now such
+    a V < 1/2 decides nothing, the decision steps down, and socp gives
+    0.9119865 (measured), inside the bracket and below the certificate."""
+    z = np.load(CASES)
+    net = stored_network("jammed32s1")
+    mc = check_certificate(net, z["jammed32s1/mc_f_n"], z["jammed32s1/mc_f_t"])
+    assert mc.residual < 1e-12 and mc.min_fn >= 0.0 and mc.max_ratio < 1.0
+    r = estimator("socp").mu_min(net)
+    assert r.status == "optimal" and math.isfinite(r.mu_min)
+    assert_certificate(net, r, r.mu_min)
+    assert r.mu_min <= mc.max_ratio * (1 + SOCP_RTOL)
+    assert_inside(r, estimator("lp_pyramid", facets=16).mu_min(net))
+
+
 @pytest.mark.parametrize("seed", range(3, 13))
 def test_socp_is_inside_the_proven_bracket_on_random_networks(seed):
     """Ten more random 32-sphere networks (mu_min 1.2-14): socp is a checked

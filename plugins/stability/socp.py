@@ -487,6 +487,12 @@ class SOCPEstimator(StabilityEstimator):
                     continue
                 counts["retries"] = counts.get("retries", 0) + 1
                 f, outcome = attempt(value, form, unit, settings)
+                if outcome == "unstable" and form != "angle" and value > ANGLE_FORM_ABOVE:
+                    # a program in the force variables above ANGLE_FORM_ABOVE is the badly
+                    # scaled one the angle form replaces there: its V < 1/2 proves nothing
+                    # (a jammed N = 32 sphere network, stable at 0.912, got "optimal",
+                    # V < 1/2 at mu = 1e6 from the null-space form, and was called infeasible)
+                    outcome = "failed"
                 if outcome in ("stable", "unstable"):
                     counts["decided_by_retry"] = counts.get("decided_by_retry", 0) + 1
                     return f, outcome
