@@ -14,7 +14,7 @@
 name: protocol_spheres
 kind: pipeline
 stages:
-  - name: sph_qs_n32
+  - name: protocol_sph_qs_n32
     kind: jamming_ensemble
     d: 3
     seed: 3232
@@ -29,7 +29,7 @@ stages:
     enumerator:
       name: jamming
       params: {phi_start: 0.45, dphi: 0.001}
-  - name: sph_rate_1e-2_n32
+  - name: protocol_sph_rate_1e-2_n32
     kind: jamming_ensemble
     d: 3
     seed: 3232
@@ -42,7 +42,7 @@ stages:
     enumerator:
       name: compression_rate
       params: {phi_start: 0.45, rate: 0.01, damping: 0.3}
-  - name: sph_thermal_1e-3_n32
+  - name: protocol_sph_thermal_1e-3_n32
     kind: jamming_ensemble
     d: 3
     seed: 3232
@@ -55,10 +55,10 @@ stages:
     enumerator:
       name: thermal_compression
       params: {phi_start: 0.45, rate: 0.001, damping: 0.3, temperature: 1.0e-5}
-  - name: sph_mu_star_n32
+  - name: protocol_sph_mu_star_n32
     kind: crossover
     seed: 32
-    ensembles: [sph_qs_n32, sph_rate_1e-2_n32, sph_thermal_1e-3_n32]
+    ensembles: [protocol_sph_qs_n32, protocol_sph_rate_1e-2_n32, protocol_sph_thermal_1e-3_n32]
     resamples: 1000
     figures: [z_mu]
     figure_dir: results
