@@ -62,7 +62,7 @@ def reduce_config(cfg: dict, base_dir: Path = EXPERIMENTS) -> dict:
     elif kind == "jamming_ensemble":
         ns = cfg["n"] if isinstance(cfg["n"], list) else [cfg["n"]]
         cap = TRIALS_SMALL_N if max(ns) <= 6 else TRIALS_LARGE_N if max(ns) >= 64 else TRIALS
-        if max(ns) >= 128:
+        if max(ns) >= 128 and cfg.get("d", 2) != 3:
             # one trial per mu, and only the first mu and those another shipped file
             # selects packings at: N = 128 at large mu takes up to a minute a trial
             cap = 1
@@ -70,11 +70,14 @@ def reduce_config(cfg: dict, base_dir: Path = EXPERIMENTS) -> dict:
             wanted = _selected_mu(cfg["name"])
             cfg["mu"] = [m for k, m in enumerate(mus) if k == 0 or m in wanted]
         if cfg.get("d") == 3:
-            # spheres: a packing costs up to ~15 s at N = 32 and large mu; one trial at the
-            # ends and the middle of the grid (a crossover stage still finds both limits)
+            # spheres: a packing costs up to ~15 s at N = 32 and large mu, ~90 s at N = 128
+            # and mu = 10; one trial at the ends and the middle of the grid (a crossover
+            # stage still finds both limits), at N >= 128 the first and the middle only
+            # (two positive mu, what a crossover needs)
             cap = 1
             mus = cfg["mu"] if isinstance(cfg["mu"], list) else [cfg["mu"]]
-            cfg["mu"] = sorted({mus[0], mus[len(mus) // 2], mus[-1]})
+            keep = {mus[0], mus[len(mus) // 2]} | ({mus[-1]} if max(ns) < 128 else set())
+            cfg["mu"] = sorted(keep)
         trials = min(cfg["trials"], cap)
         cfg["trials"] = trials
         cfg["trials_per_unit"] = min(cfg.get("trials_per_unit", 50), trials, 25)
