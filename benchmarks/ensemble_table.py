@@ -43,15 +43,22 @@ def table(store: Store, name: str) -> str:
     return "\n".join(lines)
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+def print_tables(table_of, doc: str, argv=None) -> int:
+    """``--db URL NAME...``: print ``table_of(store, name)`` for each stored
+    ensemble, a blank line after each (the command line of this script and of
+    benchmarks/sphere_counts.py)."""
+    ap = argparse.ArgumentParser(description=doc.split("\n\n")[0])
     ap.add_argument("--db", required=True)
     ap.add_argument("ensembles", nargs="+")
     args = ap.parse_args(argv)
     store = Store(args.db, create=False)
     for name in args.ensembles:
-        print(table(store, name), end="\n\n")
+        print(table_of(store, name), end="\n\n")
     return 0
+
+
+def main(argv=None) -> int:
+    return print_tables(table, __doc__, argv)
 
 
 if __name__ == "__main__":

@@ -22,7 +22,6 @@ markdown table per ensemble.
 """
 from __future__ import annotations
 
-import argparse
 import collections
 import sys
 from pathlib import Path
@@ -32,6 +31,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from framework.physics.packing import ContactNetwork  # noqa: E402
+from ensemble_table import print_tables  # noqa: E402  (benchmarks/)
 from framework.store import PackingRow, Store, row_packing  # noqa: E402
 
 
@@ -70,15 +70,7 @@ def table(name: str, per: dict) -> str:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--db", required=True)
-    ap.add_argument("ensembles", nargs="+")
-    args = ap.parse_args(argv)
-    store = Store(args.db, create=False)
-    for name in args.ensembles:
-        print(table(name, counts(store, name)))
-        print()
-    return 0
+    return print_tables(lambda store, name: table(name, counts(store, name)), __doc__, argv)
 
 
 if __name__ == "__main__":

@@ -18,7 +18,7 @@ from typing import Any, ClassVar, Iterator, Mapping, Sequence
 import numpy as np
 from pydantic import BaseModel, ConfigDict
 
-from framework.physics.packing import ContactNetwork, Packing, check_dimension, isostatic_contacts, rattler_threshold
+from framework.physics.packing import ContactNetwork, Packing, check_dimension, isostatic_contacts, max_saddle_order, rattler_threshold
 
 KINDS = ("contact_law", "minimizer", "enumerator", "stability", "probability")
 
@@ -423,12 +423,9 @@ class ProbabilityModel(Plugin):
         mu = np.atleast_1d(np.asarray(mu, dtype=float))
         if not self.counts_backbone or backbone is None:
             return self.probabilities(mu, n, d=d)
-        out = None
+        out = np.zeros((mu.size, max_saddle_order(n, d) + 1))
         for s, w, rows in _backbone_terms(backbone, mu, n):
-            p = self.probabilities(mu[rows], n, int(s), d=d)
-            if out is None:
-                out = np.zeros((mu.size, p.shape[1]))
-            out[rows] += w[rows, None] * p
+            out[rows] += w[rows, None] * self.probabilities(mu[rows], n, int(s), d=d)
         return out / out.sum(axis=1, keepdims=True)
 
     def mean_z(self, mu: np.ndarray, n: int, backbone=None, d: int = 2) -> np.ndarray:
@@ -442,7 +439,7 @@ class ProbabilityModel(Plugin):
         """
         mu = np.atleast_1d(np.asarray(mu, dtype=float))
         if not self.counts_backbone and backbone is not None:
-            raise ValueError("this model counts m on all N disks: a backbone distribution does not enter")
+            raise ValueError("this model counts m on all N particles: a backbone distribution does not enter")
         if backbone is None:
             return 2.0 * (isostatic_contacts(n, d) - self.mean_m(mu, n, d=d)) / n
         out = np.zeros(mu.size)

@@ -290,7 +290,7 @@ class ZPrediction(ExperimentKind):
         for f in cfg.fits:
             row = stored_fit(store, f)
             fits[f] = {"model": row.model, "params": {**row.model_params, **row.fitted}, "errors": row.errors or {},
-                       "info": {"backbone": (row.info or {}).get("backbone")}, "d": fit_dimension(row),
+                       "info": {"backbone": (row.info or {}).get("backbone")},
                        "ensemble": store.find_experiment(f).config["ensemble"]["experiment"]}
         for k, e in enumerate(cfg.ensembles):
             mu, m, z, n_prime = ensemble_samples(store, e)

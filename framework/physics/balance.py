@@ -215,8 +215,15 @@ class BalanceProblem:
         return int(np.sum(self.singular_values > self.rank_tolerance()))
 
     def null_space(self) -> np.ndarray:
-        """Orthonormal basis (columns) of the self-stress space ``A f = 0``."""
-        return null_space_basis(self.dense)
+        """Orthonormal basis (columns) of the self-stress space ``A f = 0``
+        (one dense SVD per problem, kept; read-only)."""
+        return self._null_space
+
+    @cached_property
+    def _null_space(self) -> np.ndarray:
+        basis = null_space_basis(self.dense)
+        basis.flags.writeable = False
+        return basis
 
     def split(self, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Backbone vector ``[f_n | f_t...]`` -> full-length ``(f_n, f_t)``

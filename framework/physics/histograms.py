@@ -68,9 +68,8 @@ def max_saddle_orders(sizes, d: int = 2) -> np.ndarray:
     :func:`framework.physics.packing.max_saddle_order` without free spins):
     floor((s - 1)/2) in 2D, s - 2 in 3D."""
     d = check_dimension(d)
-    s = np.asarray(sizes, dtype=np.int64)
-    rank = (d * (d + 1) // 2) * s - d
-    return (d * s - (d - 1)) - (-(-(rank + 1) // d))
+    values, where = np.unique(np.asarray(sizes, dtype=np.int64), return_inverse=True)
+    return np.array([max_saddle_order(int(s), d) for s in values], dtype=np.int64)[where.reshape(-1)]
 
 
 def check_mu(mu) -> np.ndarray:

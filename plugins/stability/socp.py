@@ -325,19 +325,7 @@ def _magnitude(y: np.ndarray, k: int, d: int) -> np.ndarray:
     return np.abs(y) if d == 2 else np.hypot(y[:k], y[k:])
 
 
-class _LazyBasis:
-    """The null-space basis of ``prob``'s balance matrix, computed on first use."""
-
-    def __init__(self, prob):
-        self.prob, self.value = prob, None
-
-    def __call__(self):
-        if self.value is None:
-            self.value = self.prob.null_space()
-        return self.value
-
-
-def _margin_forces(cp, prob, keep, mu_c, tol, basis):
+def _margin_forces(cp, prob, keep, mu_c, tol):
     """Centering's program on the support ``keep`` (:meth:`SOCPEstimator._center`), in the
     forces: ``max t`` with ``||f_t|| + t <= mu_c f_n`` on ``keep``, nothing off it; the
     backbone vector of its forces, or None without a positive margin."""
@@ -357,12 +345,12 @@ def _margin_forces(cp, prob, keep, mu_c, tol, basis):
     return g
 
 
-def _margin_null(cp, prob, keep, mu_c, tol, basis):
-    """:func:`_margin_forces` written over ``f = N c`` (``basis()``: the orthonormal
-    null-space basis N): balance holds by construction, contacts off ``keep`` are
-    held at zero force by equalities on c."""
+def _margin_null(cp, prob, keep, mu_c, tol):
+    """:func:`_margin_forces` written over ``f = N c`` (``prob.null_space()``: the
+    orthonormal null-space basis N): balance holds by construction, contacts off
+    ``keep`` are held at zero force by equalities on c."""
     k, d = prob.k, prob.d
-    big = basis()
+    big = prob.null_space()
     if big.shape[1] == 0:
         return None
     rows = np.concatenate([c * k + keep for c in range(d)])
@@ -655,7 +643,6 @@ class SOCPEstimator(StabilityEstimator):
         """
         p, k, d = self.params, prob.k, prob.d
         n, f_best, r_best = 0, None, best
-        basis = _LazyBasis(prob)
         # 3D: finer steps below 1e-7 (measured: on the N = 64 bench network seed 2 the
         # margin at 1e-8 is -9e-10, so mu_min is there to ~1e-9, and 1e-7 is above the
         # bisection's certificate, which stayed 9e-8 above mu_lower)
@@ -673,7 +660,7 @@ class SOCPEstimator(StabilityEstimator):
                 # the forces, a positive margin in the null space)
                 for margin in (_margin_forces, _margin_null) if d == 3 else (_margin_forces,):
                     n += 1
-                    g = margin(cp, prob, keep, mu_c, p.solver_tolerance, basis)
+                    g = margin(cp, prob, keep, mu_c, p.solver_tolerance)
                     if g is None:
                         continue
                     # judged by the repaired forces alone (an exact certificate whatever the status)
