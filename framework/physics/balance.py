@@ -78,8 +78,8 @@ from functools import cached_property
 import numpy as np
 import scipy.linalg
 import scipy.sparse
-import scipy.sparse.csgraph
 import scipy.sparse.linalg
+from numba import njit
 
 from framework.physics.packing import ContactNetwork
 
@@ -118,12 +118,33 @@ def _check_connected(network: ContactNetwork, contacts: np.ndarray, disks: np.nd
     local = np.full(network.n, -1, dtype=np.int64)
     local[disks] = np.arange(disks.size)
     p = local[network.pairs[contacts]]
-    graph = scipy.sparse.coo_matrix((np.ones(len(p)), (p[:, 0], p[:, 1])), shape=(disks.size,) * 2)
-    n_comp, _ = scipy.sparse.csgraph.connected_components(graph, directed=False)
+    n_comp = _n_clusters(np.ascontiguousarray(p[:, 0]), np.ascontiguousarray(p[:, 1]), disks.size)
     if n_comp > 1:
         raise BalanceError(
             f"the backbone is disconnected: {n_comp} clusters among {disks.size} non-rattlers; "
             "mu_min with a single force normalisation is only defined for a connected backbone")
+
+
+@njit(cache=True)
+def _n_clusters(a, b, n):
+    """Connected components of the graph on ``n`` nodes with edges
+    ``(a[e], b[e])`` (union-find with path halving; an isolated node is a
+    component).  scipy's csgraph gave the same counts at ~0.6 ms a call,
+    a sixth of an N = 6 mu_min (docs/performance.md, 'The spring network')."""
+    parent = np.arange(n)
+    count = n
+    for e in range(a.shape[0]):
+        x, y = a[e], b[e]
+        while parent[x] != x:
+            parent[x] = parent[parent[x]]
+            x = parent[x]
+        while parent[y] != y:
+            parent[y] = parent[parent[y]]
+            y = parent[y]
+        if x != y:
+            parent[x] = y
+            count -= 1
+    return count
 
 
 def tangent_basis(normals: np.ndarray) -> np.ndarray:
