@@ -1,15 +1,17 @@
-"""The paper pipeline stage by stage: the protocol before issue 15 against
-today's, on the same seeds, in one run (issue 15, docs/performance.md).
+"""The paper pipeline stage by stage: an earlier protocol against today's,
+on the same seeds, in one run (issue 15, docs/performance.md).
 
     .venv/bin/python benchmarks/bench_paper.py [--scale 0.1] [--families 4] [--workers 2]
-        [--db sqlite:///results/bench_paper.db]
+        [--baseline before_issue15 | regrow2] [--db sqlite:///results/bench_paper.db]
 
 Writes a ``tradeoff`` experiment (``bench_paper``) whose base is
 ``experiments/paper.yaml`` reduced: every ensemble's trials times ``--scale``
 (at least one unit), the spring network on the first ``--families``
 parents, the mu_min stage's packings per (N, mu) times ``--scale``.  Its two
-settings are ``old`` (the overrides in OLD: what the shipped files did
-before issue 15) and ``new`` (the shipped files as they are).  Stages a
+settings are ``old`` (the overrides of ``--baseline`` in BASELINES:
+``before_issue15``, what the shipped files did before issue 15, or
+``regrow2``, the Cundall-Strack ensembles with the step regrown by 2
+instead of 2.5) and ``new`` (the shipped files as they are).  Stages a
 setting leaves alone run once and are shared.  The trade-off runs with
 ``families run --executor process --workers W`` from a fresh database (an
 SQLite file is removed first: a resumed run finalizes its stages again and
@@ -36,12 +38,16 @@ sys.path.insert(0, str(ROOT))
 
 from framework.experiments import load  # noqa: E402
 
-# what the shipped files did before issue 15 (each a `families run --set` override of a stage)
-OLD = {
-    "cs_n30": ["enumerator.params.compress_floor=null"],
-    "cs_n64": ["enumerator.params.compress_floor=null"],
-    "cs_n128": ["enumerator.params.compress_floor=null"],
-    "n6_spring_network": ["branches_per_unit=1000000"],   # one unit per (parent, m)
+# earlier protocols, each a set of `families run --set` overrides of stages
+_ENSEMBLES = ("cs_n30", "cs_n64", "cs_n128")
+BASELINES = {
+    # what the shipped files did before issue 15
+    "before_issue15": {
+        **{cs: ["enumerator.params.compress_floor=null", "enumerator.params.regrow_factor=2.0"] for cs in _ENSEMBLES},
+        "n6_spring_network": ["branches_per_unit=1000000"],   # one unit per (parent, m)
+    },
+    # the ensembles as shipped before the step regrew by 2.5 ('The regrowth lattice')
+    "regrow2": {cs: ["enumerator.params.regrow_factor=2.0"] for cs in _ENSEMBLES},
 }
 
 
@@ -81,11 +87,13 @@ def main(argv=None):
     ap.add_argument("--scale", type=float, default=0.1)
     ap.add_argument("--families", type=int, default=4)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--baseline", choices=sorted(BASELINES), default="before_issue15",
+                    help="the 'old' setting (see BASELINES)")
     ap.add_argument("--db", default=f"sqlite:///{ROOT / 'results' / 'bench_paper.db'}")
     args = ap.parse_args(argv)
     base = reduced_paper(args.scale, args.families)
     names = [st["name"] for st in base["stages"]]
-    old = [f"{stage}.{item}" for stage, items in OLD.items() if stage in names for item in items]
+    old = [f"{stage}.{item}" for stage, items in BASELINES[args.baseline].items() if stage in names for item in items]
     tradeoff = {"name": "bench_paper", "kind": "tradeoff", "base": base,
                 "settings": [{"label": "old", "set": old}, {"label": "new", "default": True}], "figures": []}
     if args.db.startswith("sqlite:///"):
@@ -104,7 +112,8 @@ def main(argv=None):
 
     db = framework.open(args.db)
     store = db.store
-    print(f"bench_paper: scale {args.scale}, {args.families} spring-network parents, {args.workers} workers; "
+    print(f"bench_paper: baseline {args.baseline}, scale {args.scale}, {args.families} spring-network parents, "
+          f"{args.workers} workers; "
           f"the whole trade-off (both settings) {total:.0f} s wall\n")
     print("| stage | old wall s | new wall s | old/new | old CPU s | new CPU s | old/new |")
     print("|---|---:|---:|---:|---:|---:|---:|")

@@ -16,7 +16,7 @@ next), above v_high (decompressed next), or in the window. ``long`` is the
 share of steps spent in relaxations of more than 10,000 steps (the tail).
 
     .venv/bin/python benchmarks/profile_frictional.py [--n 30] [--trials 100]
-        [--mu 1e-4 0.0121 0.0825 1.47 10] [--compress-floor 1e-9] [--seed 777]
+        [--mu 1e-4 0.0121 0.0825 1.47 10] [--compress-floor 1e-9] [--regrow-factor 2 1.5] [--seed 777]
 
 Steps are counts, not times, so they do not depend on the load of the
 machine; the seconds are CPU seconds of this process (one core).
@@ -41,13 +41,13 @@ from framework.interfaces import EnumerationTask  # noqa: E402
 from framework.jit import bind  # noqa: E402
 from framework.physics.packing import bidisperse_diameters, box_for_fraction  # noqa: E402
 from plugins.contact_laws.cundall_strack import CundallStrack  # noqa: E402
-from plugins.enumerators.jamming import REGROW, Jamming, disk_fraction, initial_state, next_step, rescale  # noqa: E402
+from plugins.enumerators.jamming import Jamming, disk_fraction, initial_state, next_step, rescale  # noqa: E402
 from plugins.minimizers.fire import Fire, fire_relax_rot  # noqa: E402
 
 LONG = 10_000
 
 
-def replay(n, mu, trials, seed, compress_floor=None):
+def replay(n, mu, trials, seed, compress_floor=None, regrow_factor=2.0):
     """Per trial: CPU seconds, steps per phase, steps per class, long-relaxation
     steps, cycles, final positions."""
     law = CundallStrack({"mu": mu})
@@ -55,7 +55,7 @@ def replay(n, mu, trials, seed, compress_floor=None):
     fk, lp = law.force_kernel(n, box_for_fraction(diam, 0.95), diam)
     _, mp = Fire().kernel(law)
     relax = bind(fire_relax_rot, fk)
-    p = Jamming({"compress_floor": compress_floor}).params
+    p = Jamming({"compress_floor": compress_floor, "regrow_factor": regrow_factor}).params
     out = []
     for ss in np.random.SeedSequence(seed).spawn(trials):
         pos, box = initial_state(n, diam, p.phi_start, np.random.default_rng(ss))
@@ -79,7 +79,7 @@ def replay(n, mu, trials, seed, compress_floor=None):
             phase["search" if turned else "compress"] += steps
             klass["below" if (code == 1 or v <= p.v_low) else "above"] += steps
             direction, dphi, same = next_step(v if code != 1 else 0.0, p.v_low, direction, dphi, p.dphi, same,
-                                              REGROW)
+                                              p.regrow, p.regrow_factor)
             if direction < 0.0:
                 turned, floor = True, p.v_low
             if dphi < p.dphi_min:
@@ -90,10 +90,11 @@ def replay(n, mu, trials, seed, compress_floor=None):
     return out
 
 
-def check_against_enumerator(n, mu, seed, compress_floor, rows, count=3):
+def check_against_enumerator(n, mu, seed, compress_floor, rows, count=3, regrow_factor=2.0):
     task = EnumerationTask(n=n, diameters=bidisperse_diameters(n), law=CundallStrack({"mu": mu}),
                            minimizer=Fire(), seed=seed, count=count)
-    for row, packing in zip(rows, Jamming({"compress_floor": compress_floor}).generate(task)):
+    params = {"compress_floor": compress_floor, "regrow_factor": regrow_factor}
+    for row, packing in zip(rows, Jamming(params).generate(task)):
         box = packing.box
         if not np.array_equal(np.mod(row["pos"], box), packing.positions):
             raise AssertionError(f"replay differs from the enumerator at mu = {mu}")
@@ -106,23 +107,25 @@ def main(argv=None):
     ap.add_argument("--mu", type=float, nargs="+", default=[1e-4, 0.0121, 0.0825, 1.47, 10.0])
     ap.add_argument("--compress-floor", nargs="+", default=["None"],
                     help="protocols to profile (None: the default, v_low)")
+    ap.add_argument("--regrow-factor", type=float, nargs="+", default=[2.0],
+                    help="growth factors of the step after `regrow` same-direction relaxations (2: the default)")
     ap.add_argument("--seed", type=int, default=777)
     args = ap.parse_args(argv)
     floors = [None if f == "None" else float(f) for f in args.compress_floor]
     replay(args.n, args.mu[0], 1, args.seed)    # compile
     print(f"N = {args.n}, {args.trials} trials per mu, seed {args.seed}; steps are means per packing\n")
-    print("| mu | compress_floor | s mean | s median | s p99 | steps | compress | search | final | "
+    print("| mu | compress_floor | regrow_factor | s mean | s median | s p99 | steps | compress | search | final | "
           "below floor | above v_high | long (>1e4) | cycles |")
-    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for mu in args.mu:
-        for floor in floors:
-            rows = replay(args.n, mu, args.trials, args.seed, floor)
-            check_against_enumerator(args.n, mu, args.seed, floor, rows)
+        for floor, factor in [(f, g) for f in floors for g in args.regrow_factor]:
+            rows = replay(args.n, mu, args.trials, args.seed, floor, factor)
+            check_against_enumerator(args.n, mu, args.seed, floor, rows, regrow_factor=factor)
             sec = np.array([r["seconds"] for r in rows])
             total = np.array([r["compress"] + r["search"] + r["final"] for r in rows], dtype=float)
             share = {k: sum(r[k] for r in rows) / total.sum() for k in ("compress", "search", "final", "below",
                                                                           "above", "long")}
-            print(f"| {mu:g} | {floor if floor is not None else '-'} | {sec.mean():.4f} | {np.median(sec):.4f} | "
+            print(f"| {mu:g} | {floor if floor is not None else '-'} | {factor:g} | {sec.mean():.4f} | {np.median(sec):.4f} | "
                   f"{np.quantile(sec, 0.99):.4f} | {total.mean():.0f} | {share['compress']:.2f} | "
                   f"{share['search']:.2f} | {share['final']:.2f} | {share['below']:.2f} | {share['above']:.2f} | "
                   f"{share['long']:.2f} | {np.mean([r['cycles'] for r in rows]):.0f} |", flush=True)

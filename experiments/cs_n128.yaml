@@ -18,5 +18,8 @@ enumerator:
   name: jamming
   # compress_floor: relaxations before the first decompression stop at V/N < 1e-7 (issue 15;
   # the old and new protocols compared in docs/performance.md)
-  params: {phi_start: 0.6, dphi: 0.001, compress_floor: 1.0e-7}
+  # regrow_factor: after 8 relaxations in one direction the step grows back by 2.5, not 2, so
+  # that a creeping state cannot cycle on the dyadic lattice of steps dphi 2^-k (issue 15;
+  # docs/performance.md, 'The regrowth lattice')
+  params: {phi_start: 0.6, dphi: 0.001, compress_floor: 1.0e-7, regrow_factor: 2.5}
 store_contact_forces: true

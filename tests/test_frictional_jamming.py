@@ -95,6 +95,37 @@ def test_frictional_compress_floor_takes_fewer_steps_and_accepts_only_jammed_bal
     assert sum(p.meta["minimizer_steps"] for p in fast) < sum(p.meta["minimizer_steps"] for p in ref)
 
 
+def _trial(n, mu, seed, index, params):
+    """Trial ``index`` of a task with ``seed`` (the generator's seed sequence), alone."""
+    task = EnumerationTask(n=n, diameters=bidisperse_diameters(n), law=CundallStrack({"mu": mu}),
+                           minimizer=Fire(), seed=seed, count=index + 1)
+    rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(index + 1)[index])
+    return Jamming(params).jam_one(task, rng)
+
+
+def test_regrowth_by_two_can_cycle_forever_and_by_two_and_a_half_does_not():
+    # N = 30, mu = 1.47, trial 107 of seed 777 (found by benchmarks/profile_frictional.py's
+    # seeds; docs/performance.md, 'The regrowth lattice'): with the step doubling after 8
+    # compressions it creeps in a limit cycle (3.8e-9 x 8, 7.6e-9 x 8, 1.5e-8 lands at
+    # V/N = 2.56e-16 > v_high, the half step back drains below v_low, ...) that took
+    # 66,031 relaxations; 3,000 are not enough. Growing by 2.5 leaves the dyadic lattice
+    # and ends in 621 relaxations (measured) in the window, converged and balanced.
+    # The assertion is on relaxation counts, which do not depend on the machine.
+    floor = {"compress_floor": 1e-7, "max_cycles": 3000}
+    stuck = _trial(30, 1.47, 777, 107, floor)
+    assert stuck.meta["status"] == "max_cycles"
+    free = _trial(30, 1.47, 777, 107, {**floor, "regrow_factor": 2.5})
+    assert free.meta["status"] == "jammed" and free.meta["cycles"] < 1000
+    check_packing(free, CundallStrack({"mu": 1.47}))
+
+
+def test_regrow_factor_two_is_the_default_protocol_bit_for_bit():
+    ref = frictional_packings(12, 0.5, 3, 5, Jamming())
+    for a, b in zip(frictional_packings(12, 0.5, 3, 5, Jamming({"regrow_factor": 2.0, "regrow": 8})), ref):
+        np.testing.assert_array_equal(a.positions, b.positions)
+        assert a.meta["minimizer_steps"] == b.meta["minimizer_steps"]
+
+
 def test_damped_md_makes_a_jammed_frictional_packing():
     law = CundallStrack({"mu": 0.5})
     (p,) = packings(10, 0.5, 1, seed=2, minimizer=DampedMD())

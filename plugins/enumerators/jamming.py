@@ -44,7 +44,7 @@ from framework.plugins import hookimpl
 
 JAMMED, STEP_TOO_SMALL, TOO_MANY_CYCLES, NOT_CONVERGED, OVERFLOW = range(5)
 STATUS = ("jammed", "dphi_below_min", "max_cycles", "minimizer_not_converged", "capacity_exceeded")
-REGROW = 8  # frictional laws: consecutive same-direction steps before dphi doubles
+REGROW = 8  # frictional laws: consecutive same-direction steps before dphi grows again (JammingParams.regrow)
 
 
 @njit(cache=True)
@@ -63,19 +63,19 @@ def disk_fraction(diam, box):
 
 
 @njit(cache=True)
-def next_step(v, v_low, direction, dphi, dphi0, same, regrow):
+def next_step(v, v_low, direction, dphi, dphi0, same, regrow, factor=2.0):
     """The Gao et al. decision after a relaxation that did not land in the
     window: compress (+1) if V/N <= v_low, else decompress (-1); halve dphi
-    at each change of direction.  With ``regrow`` > 0, dphi doubles again
-    (never above dphi0) after ``regrow`` steps in one direction; ``same``
-    counts them.  Returns (direction, dphi, same)."""
+    at each change of direction.  With ``regrow`` > 0, dphi grows again by
+    ``factor`` (never above dphi0) after ``regrow`` steps in one direction;
+    ``same`` counts them.  Returns (direction, dphi, same)."""
     want = 1.0 if v <= v_low else -1.0
     if want != direction:
         return want, 0.5 * dphi, 0
     if regrow > 0:
         same += 1
         if same >= regrow:
-            return direction, min(2.0 * dphi, dphi0), 0
+            return direction, min(factor * dphi, dphi0), 0
     return direction, dphi, same
 
 
@@ -144,16 +144,28 @@ def jam_floor(relax, force_kernel, pos, diam, box, lp, mp, v_low, v_high, dphi0,
 
 @njit(cache=False)  # takes kernel arguments; cached through framework.jit.bind
 def jam_frictional(relax, force_kernel, pos, theta, diam, box, lp, state, mp, v_low, v_high, dphi0,
-                   dphi_min, max_cycles, compress_floor):
+                   dphi_min, max_cycles, compress_floor, regrow, regrow_factor):
     """:func:`jam` for laws with rotations and history: ``theta`` and the
     law's ``state`` are carried through every relaxation.
 
-    One addition to the protocol: after ``REGROW`` consecutive steps in the
-    same direction the step doubles again (never above ``dphi0``).  A
-    frictional state just below jamming creeps: each small compression
-    lifts V/N just above v_low and sliding dissipates it again, so with the
-    step left at its last halved value (1e-7 and below) the search would
-    advance by 1e-7 per relaxation for 1e5 relaxations.
+    One addition to the protocol: after ``regrow`` consecutive steps in the
+    same direction the step grows again by ``regrow_factor`` (never above
+    ``dphi0``).  A frictional state just below jamming creeps: each small
+    compression lifts V/N just above v_low and sliding dissipates it again,
+    so with the step left at its last halved value (1e-7 and below) the
+    search would advance by 1e-7 per relaxation for 1e5 relaxations.
+
+    The factor 2 (the default, as before) keeps every step on the dyadic
+    lattice dphi0 2^-k, and that can trap a creeping state in a limit cycle
+    (measured: N = 30, mu = 1.47, 66,031 relaxations, 90 s for one
+    packing; docs/performance.md, 'The regrowth lattice'): from a state
+    drained below v_low, compressions by delta/4 and delta/2 are absorbed
+    by sliding, delta lands at V/N = 2.56e-16 just above the window, the
+    half-step back unjams it again, and the window's band of steps,
+    [0.63, 0.88] delta (the window spans a factor 2 in V/N, sqrt 2 in
+    overlap), lies between two rungs of the ladder forever.  A factor that
+    is no power of 2 (2.5: the sizes 5^a 2^-b never repeat) leaves the
+    lattice, and the walk reaches the band.
 
     Second addition: a relaxation that reaches the minimizer's step limit
     with V/N still above v_high is decompressed like a converged one.  The
@@ -189,7 +201,8 @@ def jam_frictional(relax, force_kernel, pos, theta, diam, box, lp, state, mp, v_
         if code == 0 and v_low < v < v_high:
             return JAMMED, e, cycle + 1, total
         # below the floor: compress (with floor = v_low, v < v_low already)
-        direction, dphi, same = next_step(v if code != 1 else 0.0, v_low, direction, dphi, dphi0, same, REGROW)
+        direction, dphi, same = next_step(v if code != 1 else 0.0, v_low, direction, dphi, dphi0, same, regrow,
+                                          regrow_factor)
         if direction < 0.0:
             floor = v_low
         if dphi < dphi_min:
@@ -211,6 +224,14 @@ class JammingParams(Params):
         "v_low, the protocol of Gao et al. (below v_low it changes nothing). Frictionless, N = 6: 1e-7 takes "
         "22% fewer FIRE steps, N_s and the family frequencies stay the same and 99.8% of seeds end in the same "
         "family. The packings are not the same bit for bit; docs/performance.md has the comparisons")
+    regrow: int = Field(REGROW, ge=1, le=1000, description="frictional laws: consecutive relaxations in one "
+                        "direction after which the step grows again by regrow_factor (jamming.jam_frictional)")
+    regrow_factor: float = Field(
+        2.0, gt=1.0, le=4.0, description="frictional laws: the factor by which the step grows again. 2 (the "
+        "default, the protocol of earlier stored results) keeps every step on the lattice dphi 2^-k, which can trap "
+        "a creeping state in a limit cycle of thousands of relaxations; a factor that is no power of 2 leaves the "
+        "lattice (2.5: docs/performance.md, 'The regrowth lattice'; the paper's Cundall-Strack ensembles use it). "
+        "Frictionless laws never regrow")
 
     @model_validator(mode="after")
     def _window(self):
@@ -263,7 +284,8 @@ class Jamming(Enumerator):
             state = law.new_state(task.n, dim=task.d)
             status, e, cycles, steps = run(pos, theta, task.diameters, box, lp, state, mp, p.v_low, p.v_high,
                                            p.dphi, p.dphi_min, p.max_cycles,
-                                           p.v_low if p.compress_floor is None else p.compress_floor)
+                                           p.v_low if p.compress_floor is None else p.compress_floor,
+                                           p.regrow, p.regrow_factor)
             packing = Packing(wrap(pos, box), task.diameters, box, energy=float(e), mu=mu,
                               angles=theta if task.d == 2 else None, history=law.history_of(state, pos, box),
                               meta=meta)

@@ -221,7 +221,7 @@ class CompressionRate(Jamming):
         floor = p.v_low if p.compress_floor is None else p.compress_floor
         if rot:
             status, e, cycles, steps = search(pos, theta, diam, box, lp, state, mp, p.v_low, p.v_high, p.dphi,
-                                              p.dphi_min, p.max_cycles, floor)
+                                              p.dphi_min, p.max_cycles, floor, p.regrow, p.regrow_factor)
         else:
             status, e, cycles, steps = search(pos, diam, box, lp, mp, p.v_low, p.v_high, p.dphi, p.dphi_min,
                                               p.max_cycles, floor)
