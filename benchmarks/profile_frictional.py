@@ -64,7 +64,7 @@ def replay(n, mu, trials, seed, compress_floor=None, regrow_factor=2.0):
         floor = max(p.v_low if compress_floor is None else compress_floor, p.v_low)
         phase = dict(compress=0, search=0, final=0)
         klass = dict(below=0, above=0, window=0)
-        long_steps, turned = 0, False
+        long_steps, turned, status = 0, False, "max_cycles"
         t0 = time.process_time()
         for cycle in range(p.max_cycles):
             e, fmax, steps, code = relax(pos, theta, diam, box, lp, state, mp, floor)
@@ -73,20 +73,26 @@ def replay(n, mu, trials, seed, compress_floor=None, regrow_factor=2.0):
             if code == 0 and p.v_low < v < p.v_high:
                 phase["final"] += steps
                 klass["window"] += steps
+                status = "jammed"
                 break
-            if (code == 2 and v <= p.v_high) or code == 3:
-                raise RuntimeError(f"trial failed with relax code {code}")
             phase["search" if turned else "compress"] += steps
+            if (code == 2 and v <= p.v_high) or code == 3:
+                # the trial fails as the enumerator's does (minimizer_not_converged or
+                # capacity_exceeded); its steps and seconds still count
+                klass["below" if v <= p.v_low else "above"] += steps
+                status = "failed"
+                break
             klass["below" if (code == 1 or v <= p.v_low) else "above"] += steps
             direction, dphi, same = next_step(v if code != 1 else 0.0, p.v_low, direction, dphi, p.dphi, same,
                                               p.regrow, p.regrow_factor)
             if direction < 0.0:
                 turned, floor = True, p.v_low
             if dphi < p.dphi_min:
-                raise RuntimeError("step below dphi_min")
+                status = "failed"
+                break
             phi = rescale(pos, box, phi, phi + direction * dphi)
         out.append(dict(seconds=time.process_time() - t0, cycles=cycle + 1, long=long_steps, pos=pos.copy(),
-                        **phase, **klass))
+                        status=status, **phase, **klass))
     return out
 
 
@@ -114,9 +120,9 @@ def main(argv=None):
     floors = [None if f == "None" else float(f) for f in args.compress_floor]
     replay(args.n, args.mu[0], 1, args.seed)    # compile
     print(f"N = {args.n}, {args.trials} trials per mu, seed {args.seed}; steps are means per packing\n")
-    print("| mu | compress_floor | regrow_factor | s mean | s median | s p99 | steps | compress | search | final | "
-          "below floor | above v_high | long (>1e4) | cycles |")
-    print("|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("| mu | compress_floor | regrow_factor | s mean | s median | s p99 | s max | steps | compress | search | "
+          "final | below floor | above v_high | long (>1e4) | cycles | cycles max | failed |")
+    print("|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for mu in args.mu:
         for floor, factor in [(f, g) for f in floors for g in args.regrow_factor]:
             rows = replay(args.n, mu, args.trials, args.seed, floor, factor)
@@ -125,10 +131,12 @@ def main(argv=None):
             total = np.array([r["compress"] + r["search"] + r["final"] for r in rows], dtype=float)
             share = {k: sum(r[k] for r in rows) / total.sum() for k in ("compress", "search", "final", "below",
                                                                           "above", "long")}
+            cycles = [r["cycles"] for r in rows]
             print(f"| {mu:g} | {floor if floor is not None else '-'} | {factor:g} | {sec.mean():.4f} | {np.median(sec):.4f} | "
-                  f"{np.quantile(sec, 0.99):.4f} | {total.mean():.0f} | {share['compress']:.2f} | "
+                  f"{np.quantile(sec, 0.99):.4f} | {sec.max():.2f} | {total.mean():.0f} | {share['compress']:.2f} | "
                   f"{share['search']:.2f} | {share['final']:.2f} | {share['below']:.2f} | {share['above']:.2f} | "
-                  f"{share['long']:.2f} | {np.mean([r['cycles'] for r in rows]):.0f} |", flush=True)
+                  f"{share['long']:.2f} | {np.mean(cycles):.0f} | {max(cycles)} | "
+                  f"{sum(r['status'] != 'jammed' for r in rows)} |", flush=True)
 
 
 if __name__ == "__main__":
