@@ -2,7 +2,7 @@
 on the same seeds, in one run (issue 15, docs/performance.md).
 
     .venv/bin/python benchmarks/bench_paper.py [--scale 0.1] [--families 4] [--workers 2]
-        [--baseline before_issue15 | regrow2] [--db sqlite:///results/bench_paper.db]
+        [--baseline before_issue15 | regrow2] [--db sqlite:///results/bench_paper.db] [--report-only]
 
 Writes a ``tradeoff`` experiment (``bench_paper``) whose base is
 ``experiments/paper.yaml`` reduced: every ensemble's trials times ``--scale``
@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
+import json
 import os
 import subprocess
 import sys
@@ -89,6 +90,8 @@ def main(argv=None):
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--baseline", choices=sorted(BASELINES), default="before_issue15",
                     help="the 'old' setting (see BASELINES)")
+    ap.add_argument("--report-only", action="store_true",
+                    help="print the tables of an earlier run in --db without running anything")
     ap.add_argument("--db", default=f"sqlite:///{ROOT / 'results' / 'bench_paper.db'}")
     args = ap.parse_args(argv)
     base = reduced_paper(args.scale, args.families)
@@ -96,25 +99,27 @@ def main(argv=None):
     old = [f"{stage}.{item}" for stage, items in BASELINES[args.baseline].items() if stage in names for item in items]
     tradeoff = {"name": "bench_paper", "kind": "tradeoff", "base": base,
                 "settings": [{"label": "old", "set": old}, {"label": "new", "default": True}], "figures": []}
-    if args.db.startswith("sqlite:///"):
-        path = Path(args.db[len("sqlite:///"):])
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.unlink(missing_ok=True)
-    with tempfile.TemporaryDirectory() as tmp:
-        cfg_path = Path(tmp) / "bench_paper.yaml"
-        cfg_path.write_text(yaml.safe_dump(tradeoff, sort_keys=False))
-        cmd = [sys.executable, "-m", "framework.cli", "--db", args.db, "run", str(cfg_path),
-               "--executor", "process", "--workers", str(args.workers), "--no-progress"]
-        t0 = time.perf_counter()
-        subprocess.run(cmd, check=True, cwd=ROOT, stdout=subprocess.DEVNULL, env={**os.environ})
-        total = time.perf_counter() - t0
+    total = float("nan")
+    if not args.report_only:
+        if args.db.startswith("sqlite:///"):
+            path = Path(args.db[len("sqlite:///"):])
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.unlink(missing_ok=True)
+        with tempfile.TemporaryDirectory() as tmp:
+            cfg_path = Path(tmp) / "bench_paper.yaml"
+            cfg_path.write_text(yaml.safe_dump(tradeoff, sort_keys=False))
+            cmd = [sys.executable, "-m", "framework.cli", "--db", args.db, "run", str(cfg_path),
+                   "--executor", "process", "--workers", str(args.workers), "--no-progress"]
+            t0 = time.perf_counter()
+            subprocess.run(cmd, check=True, cwd=ROOT, stdout=subprocess.DEVNULL, env={**os.environ})
+            total = time.perf_counter() - t0
     import framework
 
     db = framework.open(args.db)
     store = db.store
     print(f"bench_paper: baseline {args.baseline}, scale {args.scale}, {args.families} spring-network parents, "
-          f"{args.workers} workers; "
-          f"the whole trade-off (both settings) {total:.0f} s wall\n")
+          f"{args.workers} workers; " + ("tables of an earlier run\n" if args.report_only else
+                                         f"the whole trade-off (both settings) {total:.0f} s wall\n"))
     print("| stage | old wall s | new wall s | old/new | old CPU s | new CPU s | old/new |")
     print("|---|---:|---:|---:|---:|---:|---:|")
     sums = {"old": [0.0, 0.0], "new": [0.0, 0.0]}
@@ -148,6 +153,32 @@ def main(argv=None):
             subprocess.run([sys.executable, "-m", "framework.cli", "--db", args.db, "compare", a, b], cwd=ROOT,
                            check=True)
             print()
+            out = subprocess.run([sys.executable, "-m", "framework.cli", "--db", args.db, "compare", a, b, "--format",
+                                  "json"], cwd=ROOT, check=True, capture_output=True, text=True).stdout
+            rows = [r for r in json.loads(out) if r["error"] and r["error"] > 0.0]
+            beyond = [sum(abs(r["difference"]) > z * r["error"] for r in rows) for z in (2, 3)]
+            print(f"{stage}: {len(rows)} comparisons with a statistical error; {beyond[0]} differ by more than 2 "
+                  f"errors, {beyond[1]} by more than 3")
+            print(f"{stage}: packings of the same seed that are the same packing (phi_J equal bit for bit), per mu:")
+            print("  " + ", ".join(f"{mu:g}: {same}/{n}" for mu, same, n in same_packings(store, a, b)) + "\n")
+
+
+def same_packings(store, a: str, b: str) -> list[tuple[float, int, int]]:
+    """Per mu: how many trials (same unit key and trial index, hence the same
+    seed) end at the same phi_J bit for bit in experiments ``a`` and ``b``, of
+    how many stored in both."""
+    phis = []
+    for name in (a, b):
+        _, rows = store.sql("select p.mu, w.key, p.trial, p.phi from packings p join work_units w on "
+                            "w.id = p.unit_id where p.experiment_id = :e", {"e": store.find_experiment(name).id})
+        phis.append({(key, trial): (float(mu), phi) for mu, key, trial, phi in rows})
+    out: dict[float, list[int]] = {}
+    for k, (mu, phi) in phis[0].items():
+        if k in phis[1]:
+            c = out.setdefault(mu, [0, 0])
+            c[0] += int(phis[1][k][1] == phi)
+            c[1] += 1
+    return [(mu, same, n) for mu, (same, n) in sorted(out.items())]
 
 
 if __name__ == "__main__":
