@@ -163,9 +163,11 @@ def jam_frictional(relax, force_kernel, pos, theta, diam, box, lp, state, mp, v_
     by sliding, delta lands at V/N = 2.56e-16 just above the window, the
     half-step back unjams it again, and the window's band of steps,
     [0.63, 0.88] delta (the window spans a factor 2 in V/N, sqrt 2 in
-    overlap), lies between two rungs of the ladder forever.  A factor that
-    is no power of 2 (2.5: the sizes 5^a 2^-b never repeat) leaves the
-    lattice, and the walk reaches the band.
+    overlap), lies between two rungs of the ladder forever.  With a factor
+    that is no power of 2 (2.5: the sizes 5^a 2^-b never repeat) no step
+    size recurs, so no such cycle can close.  Creeping walks that are not
+    cycles remain (a transient jam that the half step back collapses, over
+    and over; the same page).
 
     Second addition: a relaxation that reaches the minimizer's step limit
     with V/N still above v_high is decompressed like a converged one.  The
@@ -224,8 +226,9 @@ class JammingParams(Params):
         "v_low, the protocol of Gao et al. (below v_low it changes nothing). Frictionless, N = 6: 1e-7 takes "
         "22% fewer FIRE steps, N_s and the family frequencies stay the same and 99.8% of seeds end in the same "
         "family. The packings are not the same bit for bit; docs/performance.md has the comparisons")
-    regrow: int = Field(REGROW, ge=1, le=1000, description="frictional laws: consecutive relaxations in one "
-                        "direction after which the step grows again by regrow_factor (jamming.jam_frictional)")
+    regrow: int = Field(REGROW, ge=0, le=1000, description="frictional laws: consecutive relaxations in one "
+                        "direction after which the step grows again by regrow_factor (jamming.jam_frictional); 0: "
+                        "never (the step only halves, as in Gao et al.)")
     regrow_factor: float = Field(
         2.0, gt=1.0, le=4.0, description="frictional laws: the factor by which the step grows again. 2 (the "
         "default, the protocol of earlier stored results) keeps every step on the lattice dphi 2^-k, which can trap "
