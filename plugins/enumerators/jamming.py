@@ -157,7 +157,7 @@ def jam_frictional(relax, force_kernel, pos, theta, diam, box, lp, state, mp, v_
 
     The factor 2 (the default, as before) keeps every step on the dyadic
     lattice dphi0 2^-k, and that can trap a creeping state in a limit cycle
-    (measured: N = 30, mu = 1.47, 66,031 relaxations, 90 s for one
+    (measured: N = 30, mu = 1.47, 66,031 relaxations, ~100 s for one
     packing; docs/performance.md, 'The regrowth lattice'): from a state
     drained below v_low, compressions by delta/4 and delta/2 are absorbed
     by sliding, delta lands at V/N = 2.56e-16 just above the window, the
