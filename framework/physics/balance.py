@@ -129,8 +129,9 @@ def _check_connected(network: ContactNetwork, contacts: np.ndarray, disks: np.nd
 def _n_clusters(a, b, n):
     """Connected components of the graph on ``n`` nodes with edges
     ``(a[e], b[e])`` (union-find with path halving; an isolated node is a
-    component).  scipy's csgraph gave the same counts at ~0.6 ms a call,
-    a sixth of an N = 6 mu_min (docs/performance.md, 'The spring network')."""
+    component), the counts of scipy's ``csgraph.connected_components``
+    without its sparse-matrix set-up, which was a visible share of an
+    N = 6 mu_min."""
     parent = np.arange(n)
     count = n
     for e in range(a.shape[0]):
