@@ -61,7 +61,7 @@ def replay(n, mu, trials, seed, compress_floor=None, regrow_factor=2.0):
         pos, box = initial_state(n, diam, p.phi_start, np.random.default_rng(ss))
         theta, state = np.zeros(n), law.new_state(n)
         phi, dphi, direction, same = disk_fraction(diam, box), p.dphi, 1.0, 0
-        floor = max(p.v_low if compress_floor is None else compress_floor, p.v_low)
+        floor = p.floor
         phase = dict(compress=0, search=0, final=0)
         klass = dict(below=0, above=0, window=0)
         long_steps, turned, status = 0, False, "max_cycles"

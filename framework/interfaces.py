@@ -18,7 +18,8 @@ from typing import Any, ClassVar, Iterator, Mapping, Sequence
 import numpy as np
 from pydantic import BaseModel, ConfigDict
 
-from framework.physics.packing import ContactNetwork, Packing, check_dimension, isostatic_contacts, max_saddle_order, rattler_threshold
+from framework.physics.packing import (ContactNetwork, Packing, check_dimension, isostatic_contacts, max_saddle_order,
+                                       rattler_threshold)
 
 KINDS = ("contact_law", "minimizer", "enumerator", "stability", "probability")
 

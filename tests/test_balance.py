@@ -67,6 +67,22 @@ def test_zero_length_contact_is_a_clear_error():
         balance_problem(bad)
 
 
+@pytest.mark.parametrize("seed", range(20))
+def test_cluster_count_is_scipys_connected_components(seed):
+    # random multigraphs (self-loops, repeated edges, isolated nodes): the union-find
+    # counts exactly what scipy's csgraph counts
+    import scipy.sparse
+    import scipy.sparse.csgraph
+
+    from framework.physics.balance import _n_clusters
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(1, 40))
+    e = int(rng.integers(0, 2 * n))
+    a, b = rng.integers(0, n, e), rng.integers(0, n, e)
+    graph = scipy.sparse.coo_matrix((np.ones(e), (a, b)), shape=(n, n))
+    assert _n_clusters(a, b, n) == scipy.sparse.csgraph.connected_components(graph, directed=False)[0]
+
+
 def test_disconnected_backbone_is_a_clear_error():
     # two triangles far apart: two clusters
     t = isolated_triangle(cell=20.0)

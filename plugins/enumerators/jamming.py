@@ -236,6 +236,19 @@ class JammingParams(Params):
         "lattice (2.5: docs/performance.md, 'The regrowth lattice'; the paper's Cundall-Strack ensembles use it). "
         "Frictionless laws never regrow")
 
+    @property
+    def floor(self) -> float:
+        """The floor of the relaxations before the first decompression:
+        ``max(compress_floor, v_low)``, v_low without a compress_floor."""
+        return self.v_low if self.compress_floor is None else max(self.compress_floor, self.v_low)
+
+    def search_args(self, frictional: bool) -> tuple:
+        """The protocol's arguments after the state: (v_low, v_high, dphi,
+        dphi_min, max_cycles, compress_floor) for :func:`jam_floor`, and
+        (regrow, regrow_factor) after them for :func:`jam_frictional`."""
+        args = (self.v_low, self.v_high, self.dphi, self.dphi_min, self.max_cycles, self.floor)
+        return args + (self.regrow, self.regrow_factor) if frictional else args
+
     @model_validator(mode="after")
     def _window(self):
         if not self.v_low < self.v_high:
@@ -275,9 +288,7 @@ class Jamming(Enumerator):
         pos, box = initial_state(task.n, task.diameters, p.phi_start, rng, task.d)
         meta = {"window": [p.v_low, p.v_high]}
         if not law.needs_rotation:
-            status, e, cycles, steps = run(pos, task.diameters, box, lp, mp, p.v_low, p.v_high, p.dphi,
-                                           p.dphi_min, p.max_cycles,
-                                           p.v_low if p.compress_floor is None else p.compress_floor)
+            status, e, cycles, steps = run(pos, task.diameters, box, lp, mp, *p.search_args(False))
             packing = Packing(wrap(pos, box), task.diameters, box, energy=float(e), mu=mu, meta=meta)
         else:
             # 2D: the disks' angles; 3D: the integrated rotation vector sum(omega dt),
@@ -285,10 +296,7 @@ class Jamming(Enumerator):
             # enters no force; docs/dimension.md)
             theta = np.zeros(task.n) if task.d == 2 else np.zeros((task.n, 3))
             state = law.new_state(task.n, dim=task.d)
-            status, e, cycles, steps = run(pos, theta, task.diameters, box, lp, state, mp, p.v_low, p.v_high,
-                                           p.dphi, p.dphi_min, p.max_cycles,
-                                           p.v_low if p.compress_floor is None else p.compress_floor,
-                                           p.regrow, p.regrow_factor)
+            status, e, cycles, steps = run(pos, theta, task.diameters, box, lp, state, mp, *p.search_args(True))
             packing = Packing(wrap(pos, box), task.diameters, box, energy=float(e), mu=mu,
                               angles=theta if task.d == 2 else None, history=law.history_of(state, pos, box),
                               meta=meta)

@@ -218,13 +218,10 @@ class CompressionRate(Jamming):
                     break
             if stage != INTERVAL:
                 return finish(PHI_MAX_REACHED, e, pos, theta, state)
-        floor = p.v_low if p.compress_floor is None else p.compress_floor
         if rot:
-            status, e, cycles, steps = search(pos, theta, diam, box, lp, state, mp, p.v_low, p.v_high, p.dphi,
-                                              p.dphi_min, p.max_cycles, floor, p.regrow, p.regrow_factor)
+            status, e, cycles, steps = search(pos, theta, diam, box, lp, state, mp, *p.search_args(True))
         else:
-            status, e, cycles, steps = search(pos, diam, box, lp, mp, p.v_low, p.v_high, p.dphi, p.dphi_min,
-                                              p.max_cycles, floor)
+            status, e, cycles, steps = search(pos, diam, box, lp, mp, *p.search_args(False))
         counts["minimizer_steps"] += int(steps)
         return finish(STATUS[status], e, pos, theta, state, cycles=int(cycles))
 

@@ -419,7 +419,8 @@ class SOCPEstimator(StabilityEstimator):
         def attempt(value, form, unit, settings):
             """One clarabel solve of the decision at friction ``value``: ``(repaired forces
             or None, outcome)``; outcome is "stable", "unstable" (V < 1/2 in an optimal
-            solve), "rejected" (inaccurate: the forces violate the constraints beyond
+            solve, except of a force-variable program in 3D above ANGLE_FORM_ABOVE: "failed"),
+            "rejected" (inaccurate: the forces violate the constraints beyond
             accept_tolerance, or V < 1/2 not optimal) or "failed"."""
             if program(form, unit) is None:
                 return None, "unstable"
@@ -434,7 +435,15 @@ class SOCPEstimator(StabilityEstimator):
                 counts["solver_failures"] += 1
                 return None, "failed"
             if not problem.value >= 0.5:
-                return None, "unstable" if problem.status == cp.OPTIMAL else "rejected"
+                if problem.status != cp.OPTIMAL:
+                    return None, "rejected"
+                if d == 3 and form != "angle" and value > ANGLE_FORM_ABOVE:
+                    # above ANGLE_FORM_ABOVE a program in the force variables is the badly
+                    # scaled one the angle form replaces there: its V < 1/2 proves nothing
+                    # (a jammed N = 32 sphere network, stable at 0.912, got "optimal",
+                    # V < 1/2 at mu = 1e6 from the null-space retry, and was called infeasible)
+                    return None, "failed"
+                return None, "unstable"
             # the cone violation measured perpendicular to the cone's edge, so that it
             # stays a force whatever mu (|f_t| - mu f_n grows like mu at large mu)
             viol = max(float(np.max(_magnitude(y, k, d) - value * x)) / math.hypot(1.0, value),
@@ -475,12 +484,6 @@ class SOCPEstimator(StabilityEstimator):
                     continue
                 counts["retries"] = counts.get("retries", 0) + 1
                 f, outcome = attempt(value, form, unit, settings)
-                if outcome == "unstable" and form != "angle" and value > ANGLE_FORM_ABOVE:
-                    # a program in the force variables above ANGLE_FORM_ABOVE is the badly
-                    # scaled one the angle form replaces there: its V < 1/2 proves nothing
-                    # (a jammed N = 32 sphere network, stable at 0.912, got "optimal",
-                    # V < 1/2 at mu = 1e6 from the null-space form, and was called infeasible)
-                    outcome = "failed"
                 if outcome in ("stable", "unstable"):
                     counts["decided_by_retry"] = counts.get("decided_by_retry", 0) + 1
                     return f, outcome
