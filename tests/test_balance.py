@@ -83,6 +83,27 @@ def test_cluster_count_is_scipys_connected_components(seed):
     assert _n_clusters(a, b, n) == scipy.sparse.csgraph.connected_components(graph, directed=False)[0]
 
 
+@pytest.mark.parametrize("seed", range(10))
+def test_compressed_arrays_are_scipys_canonical_csr(seed):
+    # coordinate lists with repeated (row, column) pairs and explicit zeros: the same
+    # data, indices and row pointers as scipy's constructor, bit for bit (duplicates
+    # summed, explicit zeros kept, columns sorted within each row)
+    import scipy.sparse
+
+    from framework.physics.balance import compressed_arrays
+    rng = np.random.default_rng(seed)
+    n_rows, n_cols = int(rng.integers(1, 30)), int(rng.integers(1, 30))
+    e = int(rng.integers(0, 4 * n_rows))
+    rows, cols = rng.integers(0, n_rows, e), rng.integers(0, n_cols, e)
+    vals = rng.normal(size=e)
+    vals[rng.random(e) < 0.2] = 0.0
+    ref = scipy.sparse.csr_matrix((vals, (rows, cols)), shape=(n_rows, n_cols))
+    ref.sum_duplicates()
+    data, indices, indptr = compressed_arrays(rows, cols, vals, n_rows)
+    assert np.array_equal(indptr, ref.indptr) and np.array_equal(indices, ref.indices)
+    assert data.tobytes() == ref.data.tobytes()
+
+
 def test_disconnected_backbone_is_a_clear_error():
     # two triangles far apart: two clusters
     t = isolated_triangle(cell=20.0)

@@ -302,3 +302,68 @@ def test_results_carry_the_estimators_parameters(networks30):
         r = est.mu_min(net)
         assert r.params == est.params.model_dump(mode="json")
     assert LP({"rtol": 1e-7}).mu_min(net).params["rtol"] == 1e-7
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_first_positive_root_of_cubics_with_known_roots(seed):
+    # p(t) = s (t - r1)(t - r2)(t - r3) (or a quadratic, or a real root and a complex
+    # pair) with p(0) > 0: the smallest positive real root, to 1e-12 relative (the
+    # bracket is closed to 4 eps; well separated roots), None when there is none
+    rng = np.random.default_rng(seed)
+    root = lp_module.first_positive_root
+    for _ in range(2000):
+        kind = rng.integers(3)
+        if kind == 0:
+            r = np.sort(rng.uniform(-3, 3, 3) * 10.0 ** rng.uniform(-3, 1, 3))
+            if np.min(np.abs(np.diff(r))) < 1e-2 * np.max(np.abs(r)) or np.any(np.abs(r) < 1e-6):
+                continue
+            coef = np.poly(r)
+        elif kind == 1:
+            r = rng.uniform(-3, 3, 2)
+            if abs(r[0] - r[1]) < 1e-2 or np.any(np.abs(r) < 1e-3):
+                continue
+            coef = np.concatenate([[0.0], np.poly(r)])
+        else:
+            x, a, b = rng.uniform(-3, 3), rng.uniform(-3, 3), rng.uniform(0.1, 3)
+            if abs(x) < 1e-3:
+                continue
+            r = np.array([x])
+            coef = np.polymul([1.0, -x], [1.0, -2 * a, a * a + b * b])
+        coef = coef * (1.0 if coef[-1] > 0 else -1.0) * rng.uniform(0.1, 10)
+        positive = r[r > 0]
+        got = root(*coef)
+        if positive.size == 0:
+            assert got is None
+        else:
+            assert got == pytest.approx(positive.min(), rel=1e-12)
+
+
+def test_solve_lp_agrees_with_scipy_linprog_on_random_lps():
+    # the direct HiGHS call of plugins.stability.highs (used by the spring network's
+    # frictional margin) against scipy.optimize.linprog (the same library): the same
+    # status, and the same optimum to 1e-9 (HiGHS's default tolerances, 1e-7 on
+    # feasibility, on O(1) data)
+    import scipy.sparse
+    from scipy.optimize import linprog
+
+    from plugins.stability.highs import solve_lp
+    rng = np.random.default_rng(5)
+    statuses = set()
+    for _ in range(60):
+        m, n = int(rng.integers(1, 8)), int(rng.integers(2, 10))
+        a = rng.normal(size=(m, n)) * (rng.random((m, n)) < 0.6)
+        lower, upper = -rng.uniform(0, 2, n), rng.uniform(0, 2, n)
+        if rng.random() < 0.3:
+            upper[:] = np.inf
+        b = a @ rng.uniform(-1, 1, n) + (rng.normal(size=m) if rng.random() < 0.3 else 0.0)
+        c = rng.normal(size=n)
+        ref = linprog(c, A_eq=a, b_eq=b, bounds=list(zip(lower, upper)), method="highs")
+        csc = scipy.sparse.csc_matrix(a)
+        status, x, value = solve_lp(c, csc.indptr, csc.indices, csc.data, lower, upper, b, b)
+        want = {0: "optimal", 2: "infeasible", 3: "unbounded"}[ref.status]
+        assert status == want
+        statuses.add(status)
+        if status == "optimal":
+            assert value == pytest.approx(ref.fun, abs=1e-9, rel=1e-9)
+            assert np.max(np.abs(a @ x - b)) <= 1e-7
+    assert statuses == {"optimal", "infeasible", "unbounded"}

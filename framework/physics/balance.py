@@ -343,9 +343,56 @@ def balance_problem(network: ContactNetwork, frictional: bool = True,
                 put((dim + comp) * nd + pi, (1 + a) * k + cols, -ri * lever[:, a, comp])
                 put((dim + comp) * nd + pj, (1 + a) * k + cols, -rj * lever[:, a, comp])
         n_rows, n_cols = (dim + n_tau) * nd, dim * k
-    mat = scipy.sparse.csr_matrix(
-        (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cs))), shape=(n_rows, n_cols))
+    data, indices, indptr = compressed_arrays(np.concatenate(rows).astype(np.int64), np.concatenate(cs).astype(np.int64),
+                                        np.concatenate(vals).astype(np.float64), n_rows)
+    mat = scipy.sparse.csr_matrix((data, indices, indptr), shape=(n_rows, n_cols))
+    mat.has_sorted_indices = True
+    mat.has_canonical_format = True
     return BalanceProblem(contacts, disks, nrm, mat, frictional, len(network.pairs))
+
+
+@njit(cache=True)
+def compressed_arrays(rows, cols, vals, n_rows):
+    """Canonical CSR arrays (data, indices, indptr) of a coordinate list:
+    column indices sorted within each row, duplicates summed, explicit
+    zeros kept; what ``scipy.sparse.csr_matrix((vals, (rows, cols)))``
+    makes, without its Python-level set-up (0.1 ms of an N = 6
+    ``balance_problem``, called two or three times per mu_min).  With rows
+    and columns swapped (``n_rows`` the number of columns) they are the CSC
+    arrays of the same matrix."""
+    indptr = np.zeros(n_rows + 1, dtype=np.int64)
+    for r in rows:
+        indptr[r + 1] += 1
+    for r in range(n_rows):
+        indptr[r + 1] += indptr[r]
+    fill = indptr[:-1].copy()
+    idx = np.empty(rows.shape[0], dtype=np.int64)
+    dat = np.empty(rows.shape[0], dtype=np.float64)
+    for e in range(rows.shape[0]):
+        q = fill[rows[e]]
+        idx[q] = cols[e]
+        dat[q] = vals[e]
+        fill[rows[e]] += 1
+    out_ptr = np.zeros(n_rows + 1, dtype=np.int64)
+    n = 0
+    for r in range(n_rows):
+        a, b = indptr[r], indptr[r + 1]
+        # insertion sort of the row by column (rows hold a few entries per contact)
+        for q in range(a + 1, b):
+            c, v = idx[q], dat[q]
+            w = q - 1
+            while w >= a and idx[w] > c:
+                idx[w + 1], dat[w + 1] = idx[w], dat[w]
+                w -= 1
+            idx[w + 1], dat[w + 1] = c, v
+        for q in range(a, b):
+            if n > out_ptr[r] and idx[n - 1] == idx[q]:
+                dat[n - 1] += dat[q]
+            else:
+                idx[n], dat[n] = idx[q], dat[q]
+                n += 1
+        out_ptr[r + 1] = n
+    return dat[:n].copy(), idx[:n].astype(np.int32), out_ptr.astype(np.int32)
 
 
 # --------------------------------------------------------------------------

@@ -45,11 +45,11 @@ from functools import cached_property
 
 import numpy as np
 import scipy.linalg
-import scipy.optimize
 
-from framework.physics.balance import BalanceError, balance_problem
+from framework.physics.balance import BalanceError, balance_problem, compressed_arrays
 from framework.physics.packing import (ContactNetwork, Packing, backbone_mask, distance_matrix, find_contacts,
                                minimum_image, q2_invariant, spectrum, wrap)
+from plugins.stability.highs import solve_lp
 
 OFFSETS = np.array([(a, b) for a in (-1, 0, 1) for b in (-1, 0, 1)], dtype=np.int64)
 
@@ -316,23 +316,25 @@ class ConstraintSystem:
             prob = balance_problem(net, frictional=True, require_connected=False)
         except BalanceError:
             return -1.0
-        A = prob.dense
-        k = prob.k
-        # variables [f_n (k) | f_t (k) | t]; maximise t
-        c = np.zeros(2 * k + 1)
-        c[-1] = -1.0
-        A_eq = np.zeros((A.shape[0] + 1, 2 * k + 1))
-        A_eq[:-1, :2 * k] = A
-        A_eq[-1, :k] = 1.0
-        b_eq = np.zeros(A.shape[0] + 1)
-        b_eq[-1] = 1.0
-        A_ub = np.zeros((k, 2 * k + 1))
-        A_ub[np.arange(k), np.arange(k)] = -1.0   # t - f_n <= 0
-        A_ub[:, -1] = 1.0
-        bounds = [(None, None)] * (2 * k) + [(-1.0, 1.0)]
-        res = scipy.optimize.linprog(c, A_ub=A_ub, b_ub=np.zeros(k), A_eq=A_eq, b_eq=b_eq,
-                                     bounds=bounds, method="highs")
-        return float(res.x[-1]) if res.status == 0 else -1.0
+        a, k = prob.matrix, prob.k
+        r = a.shape[0]
+        # variables [f_n (k) | f_t (k) | t], maximise t; rows [A f = 0 | sum f_n = 1 | t - f_n <= 0]
+        # (HiGHS's default tolerances, as scipy's linprog used them)
+        i = np.arange(k, dtype=np.int64)
+        rows = np.concatenate([np.repeat(np.arange(r, dtype=np.int64), np.diff(a.indptr)), np.full(k, r),
+                               r + 1 + i, r + 1 + i])
+        cols = np.concatenate([a.indices.astype(np.int64), i, i, np.full(k, 2 * k)])
+        vals = np.concatenate([a.data, np.ones(k), np.full(k, -1.0), np.ones(k)])
+        value, index, start = compressed_arrays(cols, rows, vals, 2 * k + 1)
+        cost = np.zeros(2 * k + 1)
+        cost[-1] = -1.0
+        inf = np.inf
+        status, x, _ = solve_lp(cost, start, index, value,
+                                np.concatenate([np.full(2 * k, -inf), [-1.0]]),
+                                np.concatenate([np.full(2 * k, inf), [1.0]]),
+                                np.concatenate([np.zeros(r), [1.0], np.full(k, -inf)]),
+                                np.concatenate([np.zeros(r), [1.0], np.zeros(k)]))
+        return float(x[-1]) if status == "optimal" else -1.0
 
     # -- output ----------------------------------------------------------
     def positions_full(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -40,7 +40,8 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import linprog
 
-from framework.physics.balance import BalanceProblem
+from framework.physics.balance import BalanceProblem, compressed_arrays
+from plugins.stability.highs import highs_core, silent_highs, warm_backend_available
 
 
 class LPSolveError(RuntimeError):
@@ -66,20 +67,26 @@ def _stacked_matrix(prob: BalanceProblem, phi: float) -> sp.csc_matrix:
     """Rows ``[A f = 0 | sum f_n = k | cone +  | cone -]``, columns ``[f_n | f_t | s]``.
 
     Built as one coordinate list (the cone entries are stored even where
-    ``sin(phi) = 0``, so that an angle change only rewrites values); scipy's
-    block stacking cost ~1.4 ms per network at N = 6, this ~0.1 ms."""
+    ``sin(phi) = 0``, so that an angle change only rewrites values) and
+    compressed by :func:`framework.physics.balance.compressed_arrays`
+    (scipy's block stacking cost ~1.4 ms per network at N = 6, its
+    coordinate-list constructor ~0.1 ms)."""
     k = prob.k
-    a = prob.matrix.tocoo()
+    a = prob.matrix
     r = a.shape[0]
+    a_row = np.repeat(np.arange(r, dtype=np.int64), np.diff(a.indptr))
     c, s = math.cos(phi), math.sin(phi)
-    i = np.arange(k)
+    i = np.arange(k, dtype=np.int64)
     plus, minus = r + 1 + i, r + 1 + k + i
-    rows = np.concatenate([a.row, np.full(k, r), plus, plus, plus, minus, minus, minus])
-    cols = np.concatenate([a.col, i, i, k + i, np.full(k, 2 * k), i, k + i, np.full(k, 2 * k)])
+    rows = np.concatenate([a_row, np.full(k, r), plus, plus, plus, minus, minus, minus])
+    cols = np.concatenate([a.indices.astype(np.int64), i, i, k + i, np.full(k, 2 * k), i, k + i, np.full(k, 2 * k)])
     vals = np.concatenate([a.data, np.ones(k), np.full(k, -s), np.full(k, c), np.full(k, -1.0),
                            np.full(k, -s), np.full(k, -c), np.full(k, -1.0)])
-    m = sp.csc_matrix((vals, (rows, cols)), shape=(r + 1 + 2 * k, 2 * k + 1))
-    m.sort_indices()
+    shape = (r + 1 + 2 * k, 2 * k + 1)
+    data, indices, indptr = compressed_arrays(cols, rows, vals, shape[1])
+    m = sp.csc_matrix((data, indices, indptr), shape=shape)
+    m.has_sorted_indices = True
+    m.has_canonical_format = True
     return m
 
 
@@ -142,38 +149,6 @@ class LinprogConeModel:
         return _frictionless(self.prob, self.tol)
 
 
-def _highs_core():
-    """The HiGHS Python binding: ``highspy`` if installed, else scipy's copy."""
-    try:
-        # the raw binding: ``highspy.Highs()`` prints the "Running HiGHS" banner to
-        # stdout in its constructor, before output_flag can be set; ``_core._Highs``
-        # does not (output_flag is switched off on every instance all the same)
-        from highspy import _core
-        return _core, _core._Highs
-    except ImportError:
-        from scipy.optimize._highspy import _core
-        return _core, _core._Highs
-
-
-def warm_backend_available() -> bool:
-    try:
-        _highs_core()
-        return True
-    except ImportError:
-        return False
-
-
-def _silent_highs(highs_cls, lp, tol: float):
-    """A HiGHS instance holding ``lp``, printing nothing, with feasibility tolerances ``tol``."""
-    h = highs_cls()
-    h.setOptionValue("output_flag", False)
-    h.setOptionValue("log_to_console", False)
-    h.setOptionValue("primal_feasibility_tolerance", tol)
-    h.setOptionValue("dual_feasibility_tolerance", tol)
-    h.passModel(lp)
-    return h
-
-
 class _HighsConeModel:
     """What the two HiGHS formulations share: one warm instance, an angle
     setter (``_set_angle``) and a reader of the optimum (``_read``)."""
@@ -221,7 +196,7 @@ class WarmConeModel(_HighsConeModel):
     name = "highs_warm"
 
     def __init__(self, prob: BalanceProblem, tol: float, pricing: str = "devex"):
-        mod, highs_cls = _highs_core()
+        mod, highs_cls = highs_core()
         k = prob.k
         self.prob, self.k, self.tol = prob, k, tol
         r = prob.matrix.shape[0]
@@ -241,7 +216,7 @@ class WarmConeModel(_HighsConeModel):
         lp.col_upper_ = np.full(n_col, inf)
         lp.row_lower_ = np.concatenate([np.zeros(r), [float(k)], np.full(2 * k, -inf)])
         lp.row_upper_ = np.concatenate([np.zeros(r), [float(k)], np.zeros(2 * k)])
-        h = _silent_highs(highs_cls, lp, tol)
+        h = silent_highs(highs_cls, lp, tol)
         if pricing == "devex":
             # Devex dual pricing, no presolve: each angle changes 4k coefficients, after
             # which HiGHS's default (dual steepest edge) recomputes its edge weights; the
@@ -249,20 +224,21 @@ class WarmConeModel(_HighsConeModel):
             h.setOptionValue("simplex_dual_edge_weight_strategy", 1)
             h.setOptionValue("presolve", "off")
         self._h, self._mod = h, mod
-        self._rows_plus = r + 1 + np.arange(k)
-        self._rows_minus = r + 1 + k + np.arange(k)
+        # (row +, row -, f_n column, f_t column) of each contact's cone rows, as
+        # Python ints: the 4k coefficient changes per angle are a Python loop
+        self._cone_entries = [(r + 1 + i, r + 1 + k + i, i, k + i) for i in range(k)]
         self.n_solves = 0
         self.n_ipm = 0
         self.simplex_iterations = 0
 
     def _set_angle(self, phi: float) -> None:
         c, s = math.cos(phi), math.sin(phi)
-        h, k = self._h, self.k
-        for i, (rp, rm) in enumerate(zip(self._rows_plus.tolist(), self._rows_minus.tolist())):
-            h.changeCoeff(rp, i, -s)
-            h.changeCoeff(rm, i, -s)
-            h.changeCoeff(rp, k + i, c)
-            h.changeCoeff(rm, k + i, -c)
+        change = self._h.changeCoeff
+        for rp, rm, i, it in self._cone_entries:
+            change(rp, i, -s)
+            change(rm, i, -s)
+            change(rp, it, c)
+            change(rm, it, -c)
 
     def _read(self, phi, x, y, objective) -> ConeSolve:
         k, r = self.k, self._r
@@ -303,7 +279,7 @@ class _RewrittenColumnsModel(_HighsConeModel):
         lp.col_upper_ = np.full(n_col, math.inf)
         lp.row_lower_ = np.concatenate([np.zeros(r), [float(k)]])
         lp.row_upper_ = lp.row_lower_.copy()
-        self._h, self._mod, self._lp = _silent_highs(highs_cls, lp, tol), mod, lp
+        self._h, self._mod, self._lp = silent_highs(highs_cls, lp, tol), mod, lp
         self._phi = 0.0
         self.n_solves = 0
         self.n_ipm = 0
@@ -363,7 +339,7 @@ class EdgeConeModel(_RewrittenColumnsModel):
     name = "highs_edge"
 
     def __init__(self, prob: BalanceProblem, tol: float):
-        mod, highs_cls = _highs_core()
+        mod, highs_cls = highs_core()
         k = prob.k
         self.prob, self.k, self.tol = prob, k, tol
         a = prob.matrix.tocsc()
@@ -437,7 +413,7 @@ class PyramidConeModel(_RewrittenColumnsModel):
     def __init__(self, prob: BalanceProblem, tol: float, facets: int):
         if prob.d != 3 or not prob.frictional:
             raise ValueError("PyramidConeModel is for frictional 3D balance problems")
-        mod, highs_cls = _highs_core()
+        mod, highs_cls = highs_core()
         k = prob.k
         self.prob, self.k, self.tol, self.facets = prob, k, tol, int(facets)
         theta = 2.0 * math.pi * np.arange(self.facets) / self.facets

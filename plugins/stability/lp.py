@@ -98,6 +98,72 @@ def max_angle(f: np.ndarray, k: int) -> float:
     return float(np.max(np.arctan2(ft[loaded], fn[loaded])))
 
 
+def first_positive_root(c3: float, c2: float, c1: float, c0: float) -> float | None:
+    """Smallest t > 0 with ``c3 t^3 + c2 t^2 + c1 t + c0 = 0``, for ``c0 > 0``
+    (the Hermite model of G from an infeasible point, where G > 0); ``None``
+    if the polynomial stays positive on (0, inf).
+
+    Plain floats, no eigenvalues: the positive critical points (roots of the
+    derivative) cut (0, inf) into intervals where the polynomial is monotone;
+    the first interval whose right end is not positive holds the root, found
+    by Newton steps kept inside a shrinking bracket (bisection when a step
+    leaves it) to a relative width of 4 eps.  The last interval reaches to
+    infinity when the leading coefficient is negative; its right end is
+    found by doubling.  ``numpy.roots`` (a companion-matrix eigenvalue
+    problem) cost 0.1 ms per call here, a tenth of an N = 6 mu_min."""
+    def p(t):
+        return ((c3 * t + c2) * t + c1) * t + c0
+
+    def dp(t):
+        return (3.0 * c3 * t + 2.0 * c2) * t + c1
+
+    # positive roots of p' = 3 c3 t^2 + 2 c2 t + c1 (stable quadratic formula)
+    crit = []
+    qa, qb, qc = 3.0 * c3, 2.0 * c2, c1
+    if qa != 0.0:
+        disc = qb * qb - 4.0 * qa * qc
+        if disc >= 0.0:
+            q = -0.5 * (qb + math.copysign(math.sqrt(disc), qb))
+            crit = [q / qa] + ([qc / q] if q != 0.0 else [])
+    elif qb != 0.0:
+        crit = [-qc / qb]
+    lo = 0.0
+    hi = None
+    for t in sorted(c for c in crit if c > 0.0 and math.isfinite(c)):
+        if p(t) <= 0.0:
+            hi = t
+            break
+        lo = t
+    if hi is None:
+        lead = next((c for c in (c3, c2, c1) if c != 0.0), 0.0)
+        if not lead < 0.0:
+            return None
+        hi = max(2.0 * lo, 1e-300) if lo > 0.0 else 1.0
+        for _ in range(2100):
+            if p(hi) <= 0.0:
+                break
+            lo, hi = hi, 2.0 * hi
+        else:
+            return None
+    if p(hi) == 0.0:
+        return hi
+    t = 0.5 * (lo + hi)
+    for _ in range(200):
+        v = p(t)
+        if v == 0.0:
+            return t
+        if v > 0.0:
+            lo = t
+        else:
+            hi = t
+        if hi - lo <= 4.0 * 2.220446049250313e-16 * hi:
+            break
+        d = dp(t)
+        step = t - v / d if d != 0.0 else None
+        t = step if step is not None and lo < step < hi else 0.5 * (lo + hi)
+    return 0.5 * (lo + hi)
+
+
 class LPEstimator(StabilityEstimator):
     """Exact mu_min by linear programming (HiGHS); see the module docstring."""
 
@@ -182,6 +248,15 @@ class LPEstimator(StabilityEstimator):
         """Angle of ``tan(phi) (1 - rtol) - atol`` (clipped at 0)."""
         return math.atan(max(math.tan(phi) * (1.0 - self.params.rtol) - self.params.atol, 0.0))
 
+    def _proof(self, phi: float) -> float:
+        """The proof trial below a certificate at ``phi``: :meth:`_below` with
+        99 % of the tolerance, so that an infeasible landing closes the gap
+        test of :meth:`_gap_ok` for certain (aimed at the full tolerance, the
+        test failed by round-off on about half of the networks, and each
+        failure cost one or two more LPs)."""
+        p = self.params
+        return math.atan(max(math.tan(phi) * (1.0 - 0.99 * p.rtol) - 0.99 * p.atol, 0.0))
+
     def _above(self, phi: float) -> float:
         """Angle a quarter-tolerance above ``tan(phi)``."""
         p = self.params
@@ -212,11 +287,10 @@ class LPEstimator(StabilityEstimator):
         r2 = -d0 + d1
         a = (3.0 * r1 - h * r2) / h ** 2
         b = (h * r2 - 2.0 * r1) / h ** 3
-        roots = np.roots([b, a, -d1, g1]) if abs(b) > 0.0 else np.roots([a, -d1, g1])
-        real = [float(z.real) for z in roots if abs(z.imag) <= 1e-12 * max(1.0, abs(z.real)) and z.real > 0.0]
-        if not real:
+        t_root = first_positive_root(b, a, -d1, g1)
+        if t_root is None:
             return newton, g1 / d1
-        est = x1 + min(real)
+        est = x1 + t_root
         step = g1 / d1
         if not 0.5 * step <= est - x1 <= 2.0 * step:
             # the cubic spans a kink of G (a change of optimal basis): trust Newton,
@@ -273,7 +347,7 @@ class LPEstimator(StabilityEstimator):
                 root, err = est
                 tol_phi = hi - self._below(hi) if hi < HALF_PI else 0.0
                 if best_f is not None and (last == "above"):
-                    trial, kind = self._below(hi), "proof"
+                    trial, kind = self._proof(hi), "proof"
                 elif best_f is not None and (n_down > 0 or root >= hi - tol_phi):
                     # the model put the root at or above a certificate: step down from
                     # hi, farther each time (an infeasible landing is a model point)
