@@ -151,3 +151,56 @@ def test_q2_ignores_where_a_rattler_sits():
     np.testing.assert_array_equal(obs_moved.spectrum, obs.spectrum)
     # over all disks it would not be: the rattler's distances enter
     assert q2_invariant(distance_matrix(moved, p.box)) != q2_invariant(distance_matrix(p.positions, p.box))
+
+
+def _numpy_contacts(positions, diameters, box):
+    """find_contacts as numpy arrays over all pairs and images, sorted by lexsort
+    (the form find_contacts had before its 2D loop; the 3D path still is this)."""
+    from framework.physics.packing import image_shifts, row_norms
+    n, d = positions.shape
+    i, j = np.triu_indices(n, k=1)
+    dr = minimum_image(positions[j] - positions[i], box)
+    s = 0.5 * (diameters[i] + diameters[j])
+    shifts = image_shifts(d)
+    if np.min(box) >= 2.0 * np.max(s):
+        shifts = shifts[len(shifts) // 2:len(shifts) // 2 + 1]
+    out = [[], [], [], []]
+    for sh in shifts:
+        b = dr + sh * box
+        dist = row_norms(b)
+        hit = dist < s
+        out[0].append(np.stack([i[hit], j[hit]], axis=1))
+        out[1].append(np.broadcast_to(sh, (int(hit.sum()), d)))
+        out[2].append(b[hit])
+        out[3].append(dist[hit])
+    pairs, shifts_hit, branch, dist = (np.concatenate(x) for x in out)
+    order = np.lexsort(tuple(shifts_hit[:, c] for c in reversed(range(d))) + (pairs[:, 1], pairs[:, 0]))
+    return pairs[order].astype(np.int64), shifts_hit[order].astype(np.int64), branch[order], dist[order]
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_find_contacts_2d_loop_is_the_numpy_form_bit_for_bit(seed):
+    # random bidisperse states from dilute to overcompressed, in square and
+    # rectangular cells small enough that every image is searched (N = 2-8) and
+    # large enough that only the minimum image is, positions also outside the
+    # cell: the same pairs, shifts, branch vectors and distances to the last bit
+    rng = np.random.default_rng(seed)
+    checked = 0
+    for t in range(300):
+        n = int(rng.integers(2, 9)) if t % 2 else int(rng.integers(2, 60))
+        diam = np.where(rng.random(n) < 0.5, 1.0, 1.4)
+        length = (np.sum(np.pi * diam ** 2 / 4) / rng.uniform(0.3, 0.95)) ** 0.5
+        box = length * (rng.uniform(0.85, 1.15, 2) if t % 3 == 0 else np.ones(2))
+        if box.min() <= diam.max():
+            continue
+        pos = rng.random((n, 2)) * box * (1.6 if t % 5 == 0 else 1.0) - (0.3 * box if t % 7 == 0 else 0.0)
+        got, want = find_contacts(pos, diam, box), _numpy_contacts(pos, diam, box)
+        for a, b in zip(got, want):
+            assert a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes()
+        checked += len(got[0])
+    assert checked > 1000
+
+
+def test_find_contacts_of_one_disk_is_empty():
+    pairs, shifts, branch, dist = find_contacts(np.array([[0.5, 0.5]]), np.array([1.0]), np.array([2.0, 2.0]))
+    assert pairs.shape == (0, 2) and shifts.shape == (0, 2) and branch.shape == (0, 2) and dist.shape == (0,)
