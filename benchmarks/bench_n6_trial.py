@@ -5,12 +5,14 @@ protocol option ``compress_floor`` against the default protocol
 (``--compress-floor``).
 
     OMP_NUM_THREADS=1 NUMBA_NUM_THREADS=1 .venv/bin/python benchmarks/bench_n6_trial.py \\
-        [--trials 500] [--repeats 5] [--base 5ffb67c] [--profile] \\
+        [--trials 500] [--repeats 5] [--base 5ffb67c] [--contacts-base 81e9fec] [--profile] \\
         [--compress-floor 1e-7 [--dist-trials 5000]]
 
 The baseline is ``plugins/enumerators/jamming.py``, ``plugins/minimizers/fire.py``
 and ``plugins/contact_laws/frictionless.py`` as they were at ``--base``
-(``git show``), imported as separate modules. Everything else (framework,
+(``git show``), imported as separate modules, with the law's
+``find_contacts`` (its pressure) from ``framework/physics/packing.py`` at
+``--contacts-base`` (81e9fec, the numpy form). Everything else (framework,
 numpy) is shared. Both sides run ``Jamming().generate`` over the same task
 (the protocol of experiments/n6_frictionless.yaml: FIRE, V/N window 1e-16 to
 2e-16, dphi 1e-3 from phi 0.6). The script checks that the packings are the
@@ -60,25 +62,37 @@ from framework.jit import bind  # noqa: E402
 from framework.physics.packing import bidisperse_diameters, box_for_fraction  # noqa: E402
 
 BASE = "5ffb67c"  # the last commit before the caching and speed work of issue 15
+CONTACTS_BASE = "81e9fec"  # the last commit with find_contacts in numpy (the pressure of a trial)
 FILES = {"jamming": "plugins/enumerators/jamming.py", "fire": "plugins/minimizers/fire.py",
          "frictionless": "plugins/contact_laws/frictionless.py"}
 BLOCK = 50  # trials per timed chunk: short runs, so that the minimum finds quiet moments
 PROTOCOL = dict(v_low=1e-16, v_high=2e-16, dphi0=1e-3, dphi_min=1e-15, max_cycles=100_000)
 
 
-def load_base(rev: str, folder: str) -> dict:
-    """The baseline modules of ``rev``, imported under private names."""
-    mods = {}
-    for name, path in FILES.items():
-        src = subprocess.run(["git", "show", f"{rev}:{path}"], cwd=ROOT, capture_output=True, text=True,
-                             check=True).stdout
-        file = Path(folder) / f"_n6_base_{name}.py"
-        file.write_text(src)
-        spec = importlib.util.spec_from_file_location(file.stem, file)
-        mod = importlib.util.module_from_spec(spec)
-        sys.modules[file.stem] = mod
-        spec.loader.exec_module(mod)
-        mods[name] = mod
+def _load(rev: str, path: str, folder: str, name: str):
+    src = subprocess.run(["git", "show", f"{rev}:{path}"], cwd=ROOT, capture_output=True, text=True,
+                         check=True).stdout
+    file = Path(folder) / f"_n6_base_{name}.py"
+    file.write_text(src)
+    spec = importlib.util.spec_from_file_location(file.stem, file)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[file.stem] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def load_base(rev: str, folder: str, contacts_rev: str | None = CONTACTS_BASE) -> dict:
+    """The baseline modules of ``rev``, imported under private names; the
+    baseline's law computes its contacts (the pressure of every trial) with
+    ``find_contacts`` of ``framework/physics/packing.py`` at ``contacts_rev``
+    (the numpy form before it became a numba loop; None: the current one)."""
+    import framework.physics.packing
+    # the baseline predates framework/physics/: its `framework.packing` is today's module
+    sys.modules.setdefault("framework.packing", framework.physics.packing)
+    mods = {name: _load(rev, path, folder, name) for name, path in FILES.items()}
+    if contacts_rev is not None:
+        mods["frictionless"].find_contacts = _load(contacts_rev, "framework/physics/packing.py", folder,
+                                                   "packing").find_contacts
     return mods
 
 
@@ -313,12 +327,16 @@ if __name__ == "__main__":
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--seed", type=int, default=2026)
     ap.add_argument("--base", default=BASE)
+    ap.add_argument("--contacts-base", default=CONTACTS_BASE,
+                    help="the baseline's find_contacts from framework/physics/packing.py at this revision "
+                         "('current': today's)")
     ap.add_argument("--profile", action="store_true", help="where a trial goes, old and new")
     ap.add_argument("--compress-floor", type=float, help="time and check the protocol option compress_floor")
     ap.add_argument("--dist-trials", type=int, default=5000)
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
-        old, new = load_base(args.base, tmp), current()
+        old = load_base(args.base, tmp, None if args.contacts_base == 'current' else args.contacts_base)
+        new = current()
         compare(old, new, args.seed, args.trials, args.repeats)
         if args.compress_floor:
             compare(old, new, args.seed, args.trials, args.repeats, {"compress_floor": args.compress_floor})
