@@ -3,7 +3,7 @@ the code of this checkout against a baseline commit, side by side in one
 script, with a check that both give the same branches.
 
     .venv/bin/python benchmarks/bench_spring_units.py [--baseline 1be32bb] [--repeats 2]
-        [--db sqlite:////path/paper.db] [--units parent=3/m=2/branches=32-48 parent=27/m=1 ...]
+        [--db sqlite:////path/paper.db] [--units parent=3/m=2/branches=32-48 parent=27/m=1 ...] [--profile]
 
 The baseline is checked out into a temporary git worktree; every
 measurement is a fresh subprocess (``PYTHONPATH`` the checkout under test)
@@ -16,6 +16,10 @@ first), executes one branch of an m = 1 and of an m = 2 unit to warm up
 it).  Each unit runs in its own process, the two code versions alternating
 unit by unit, ``--repeats`` times each; the table gives the minimum per
 version and the ratio baseline / new.
+
+``--profile``: the first unit once more in each version under cProfile,
+and the share of its time in mu_min (and the set-up around HiGHS inside
+it) and in the trace.
 
 Agreement: per unit, both versions must trace the same number of nodes on
 every branch; printed are the largest relative difference of V_m(mu)
@@ -53,22 +57,65 @@ for order in ("/m=1", "/m=2"):
     u = next(u for k, u in units.items() if order in k)
     kind.execute(cfg, dataclasses.replace(u, payload={**u.payload, "count": 1}), reg)
 result, cpu = {}, {}
+prof = None
+if os.environ.get("BENCH_PROFILE"):
+    import cProfile
+    prof = cProfile.Profile()
 for key in keys:
     t0 = time.process_time()
+    if prof is not None:
+        prof.enable()
     r = kind.execute(cfg, units[key], reg)
+    if prof is not None:
+        prof.disable()
     cpu[key] = time.process_time() - t0
     result[key] = [{"volumes": b["volumes"], "nodes": len(b["trace"].nodes),
                     "mus": [None if p["mu"] is None else p["mu"].mu_min for p in b["points"]]}
                    for b in r["branches"]]
 pickle.dump({"cpu": cpu, "result": result}, open(out, "wb"))
+if prof is not None:
+    prof.dump_stats(out + ".prof")
 """
 
 
-def run_child(tree: Path, db: str, keys: list[str]) -> dict:
-    with tempfile.NamedTemporaryFile(suffix=".pkl") as f:
+def run_child(tree: Path, db: str, keys: list[str], profile: bool = False) -> dict:
+    with tempfile.TemporaryDirectory() as tmp:
+        out = os.path.join(tmp, "out.pkl")
         env = {**os.environ, "PYTHONPATH": str(tree), "OMP_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1"}
-        subprocess.run([sys.executable, "-c", CHILD, str(tree), db, f.name, *keys], cwd=tree, env=env, check=True)
-        return pickle.load(open(f.name, "rb"))
+        if profile:
+            env["BENCH_PROFILE"] = "1"
+        subprocess.run([sys.executable, "-c", CHILD, str(tree), db, out, *keys], cwd=tree, env=env, check=True)
+        got = pickle.load(open(out, "rb"))
+        if profile:
+            got["profile"] = profile_shares(out + ".prof")
+        return got
+
+
+#: (label, file suffix, function name) of what the profile reports, as shares of the unit
+PROFILED = [
+    ("mu_min of the nodes (lp)", "plugins/stability/lp.py", "mu_min"),
+    ("  HiGHS's own solves (run)", "~", "<built-in method highspy._core.run>"),
+    ("  balance_problem", "framework/physics/balance.py", "balance_problem"),
+    ("  the cone LP's set-up (cone_model)", "plugins/stability/cone_lp.py", "cone_model"),
+    ("  check_certificate", "framework/physics/balance.py", "check_certificate"),
+    ("  numpy.roots", "numpy/lib/_polynomial_impl.py", "roots"),
+    ("the trace (branch nodes, margins, critical points, fans)", "plugins/enumerators/continuation.py", "trace"),
+    ("  margins", "plugins/enumerators/continuation.py", "margins"),
+    ("  frictional_margin", "plugins/enumerators/spring_constraints.py", "frictional_margin"),
+    ("  scipy.optimize.linprog", "scipy/optimize/_linprog.py", "linprog"),
+]
+
+
+def profile_shares(path: str) -> dict:
+    """Cumulative seconds of the PROFILED functions over the profiled total."""
+    import pstats
+    st = pstats.Stats(path)
+    total = st.total_tt
+    out = {}
+    for label, suffix, func in PROFILED:
+        cum = sum(v[3] for (file, _, name), v in st.stats.items() if name == func and file.endswith(suffix))
+        out[label] = cum / total if total else 0.0
+    return out
 
 
 def rel(a: float, b: float) -> float:
@@ -96,6 +143,8 @@ def main() -> None:
     ap.add_argument("--db", default=None, help="database with n6_frictionless (default: a fresh temporary one)")
     ap.add_argument("--units", nargs="+", default=DEFAULT_UNITS)
     ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--profile", action="store_true",
+                    help="also run the first unit once under cProfile in each version and print where it goes")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         base_tree = Path(tmp) / "baseline"
@@ -122,6 +171,9 @@ def main() -> None:
                           f"new {got['new']['cpu'][key]:.2f} CPU s", file=sys.stderr, flush=True)
                 for name in runs:
                     runs[name].append(got[name])
+            if args.profile:
+                shares = {name: run_child(tree, db, args.units[:1], profile=True)["profile"]
+                          for name, tree in (("baseline", base_tree), ("new", ROOT))}
         finally:
             subprocess.run(["git", "worktree", "remove", "--force", str(base_tree)], cwd=ROOT, capture_output=True)
     print(f"spring-network units, baseline {args.baseline} against this checkout; CPU s, minimum of "
@@ -137,7 +189,14 @@ def main() -> None:
         print(f"| {key} | {len(runs['new'][0]['result'][key])} | {b:.2f} | {n:.2f} | {b / n:.2f} | "
               f"{'yes' if same else 'NO'} | {dv:.1e} | {dmu:.1e} |")
     print(f"| **all** | | {tb:.2f} | {tn:.2f} | **{tb / tn:.2f}** | | | |")
+    if args.profile:
+        print(f"\nwhere {args.units[0]} goes (cProfile, share of the profiled unit; the profiler inflates "
+              "Python-level work against compiled work)\n")
+        print("| | baseline | new |\n|---|---:|---:|")
+        for label, _, _ in PROFILED:
+            print(f"| {label} | {shares['baseline'][label]:.0%} | {shares['new'][label]:.0%} |")
 
 
 if __name__ == "__main__":
     main()
+

@@ -28,7 +28,8 @@ uncertainty (an infeasible landing is a new, closer model point); once the
 uncertainty is under a quarter of the tolerance, one trial just above the
 root (its LP solution is the certificate; its own largest angle is a
 Dinkelbach jump of ``hi``) and one just below ``hi`` (the proof: it must
-come out infeasible).  A feasible landing where none was expected steps
+come out infeasible; placed at 99 % of the tolerance below ``hi``, so
+that it closes the gap test).  A feasible landing where none was expected steps
 down from ``hi`` by ``0.05 (hi - lo)``, four times farther each time.  An
 infeasible landing that reduced G by less than half is followed by one
 bisection.  Typically 8-13 warm-started LPs (the former Newton-from-below
