@@ -204,3 +204,13 @@ def test_find_contacts_2d_loop_is_the_numpy_form_bit_for_bit(seed):
 def test_find_contacts_of_one_disk_is_empty():
     pairs, shifts, branch, dist = find_contacts(np.array([[0.5, 0.5]]), np.array([1.0]), np.array([2.0, 2.0]))
     assert pairs.shape == (0, 2) and shifts.shape == (0, 2) and branch.shape == (0, 2) and dist.shape == (0,)
+
+
+def test_importing_the_packing_module_does_not_import_numba():
+    # every CLI command imports framework.physics.packing; numba (0.3 s) is imported
+    # only when a numba kernel, such as the 2D contact loop, is first called
+    import subprocess
+    import sys
+    code = "import sys, framework.cli, framework.physics.packing; print('numba' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"

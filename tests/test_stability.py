@@ -367,3 +367,20 @@ def test_solve_lp_agrees_with_scipy_linprog_on_random_lps():
             assert value == pytest.approx(ref.fun, abs=1e-9, rel=1e-9)
             assert np.max(np.abs(a @ x - b)) <= 1e-7
     assert statuses == {"optimal", "infeasible", "unbounded"}
+
+
+def test_proof_trial_closes_the_gap_test_for_certain():
+    # the proof trial below a certificate at hi: an infeasible landing there makes
+    # lo = trial, and the gap test must then pass, for every hi from mu = 1e-6 to 1e3
+    # (no round-off escape: aimed at the full tolerance it failed on 40-70 % of these,
+    # and at 99 % of it with rtol 1e-12 on 4 %, where the tolerance is a few ulps of
+    # the angle; each failure costs one or two more LPs)
+    rng = np.random.default_rng(3)
+    for params in ({}, {"rtol": 1e-6, "atol": 1e-10}, {"rtol": 1e-12, "atol": 0.0}):
+        est = LP(params)
+        for hi in np.arctan(10.0 ** rng.uniform(-6, 3, 20000)):
+            lo = est._proof(hi)
+            assert lo < hi and est._gap_ok(lo, hi)
+        # at the default tolerance the share alone closes it (the ulp steps never run)
+        if not params:
+            assert all(est._proof(h) == est._below(h, est.PROOF_SHARE) for h in np.arctan(10.0 ** rng.uniform(-6, 3, 2000)))

@@ -247,6 +247,14 @@ class BalanceProblem:
         basis.flags.writeable = False
         return basis
 
+    def coordinates(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The matrix as a coordinate list ``(rows, columns, values)`` (int64,
+        int64, float64) in CSR order: the start of a larger LP built around
+        the balance rows and compressed by :func:`compressed_arrays`."""
+        a = self.matrix
+        rows = np.repeat(np.arange(a.shape[0], dtype=np.int64), np.diff(a.indptr))
+        return rows, a.indices.astype(np.int64), a.data
+
     def split(self, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Backbone vector ``[f_n | f_t...]`` -> full-length ``(f_n, f_t)``
         ordered like ``network.pairs`` (zero on contacts off the backbone):

@@ -66,7 +66,6 @@ from dataclasses import dataclass, field, replace
 from functools import cached_property
 
 import numpy as np
-from numba import njit
 
 DIMENSIONS = (2, 3)
 
@@ -229,6 +228,11 @@ def row_norms(b: np.ndarray) -> np.ndarray:
     return np.sqrt(np.einsum("kc,kc->k", b, b))
 
 
+def _no_contacts(d: int) -> tuple:
+    """The empty result of :func:`find_contacts` in d dimensions."""
+    return (np.zeros((0, 2), dtype=np.int64), np.zeros((0, d), dtype=np.int64), np.zeros((0, d)), np.zeros(0))
+
+
 def find_contacts(positions: np.ndarray, diameters: np.ndarray, box: np.ndarray):
     """All overlapping pairs (r_ij < s_ij), over every periodic image.
 
@@ -243,10 +247,9 @@ def find_contacts(positions: np.ndarray, diameters: np.ndarray, box: np.ndarray)
         raise ValueError(f"box must have shape ({d},) for positions {positions.shape}, got {box.shape}")
     if np.min(box) <= np.max(diameters):
         raise ValueError("the cell is smaller than a particle: it would touch its own image")
-    shifts_all = image_shifts(d)
     if n < 2:
-        return (np.zeros((0, 2), dtype=np.int64), np.zeros((0, d), dtype=np.int64),
-                np.zeros((0, d)), np.zeros(0))
+        return _no_contacts(d)
+    shifts_all = image_shifts(d)
     top = np.sort(diameters)[-2:]
     if np.min(box) >= 2.0 * (0.5 * (top[0] + top[1])):   # the largest contact distance s_ij
         centre = len(shifts_all) // 2
@@ -254,7 +257,10 @@ def find_contacts(positions: np.ndarray, diameters: np.ndarray, box: np.ndarray)
     else:
         shifts_used = shifts_all
     if d == 2:
-        return _contacts_2d(positions, diameters, box, shifts_used)
+        # the numba loop lives in its own module, so that importing this one
+        # (every command of the CLI does) does not import numba
+        from framework.physics.contact_loop import contacts_2d
+        return contacts_2d(positions, diameters, box, shifts_used)
     i, j = np.triu_indices(n, k=1)
     dr = minimum_image(positions[j] - positions[i], box)
     s = 0.5 * (diameters[i] + diameters[j])
@@ -269,54 +275,13 @@ def find_contacts(positions: np.ndarray, diameters: np.ndarray, box: np.ndarray)
             out_b.append(b[hit])
             out_d.append(dist[hit])
     if not out_p:
-        return (np.zeros((0, 2), dtype=np.int64), np.zeros((0, d), dtype=np.int64),
-                np.zeros((0, d)), np.zeros(0))
+        return _no_contacts(d)
     pairs = np.concatenate(out_p).astype(np.int64)
     shifts = np.concatenate(out_s).astype(np.int64)
     branch = np.concatenate(out_b)
     dist = np.concatenate(out_d)
     order = np.lexsort(tuple(shifts[:, c] for c in reversed(range(d))) + (pairs[:, 1], pairs[:, 0]))
     return pairs[order], shifts[order], branch[order], dist[order]
-
-
-@njit(cache=True)
-def _contacts_2d(pos, diam, box, shifts):
-    """:func:`find_contacts` in 2D as one loop over pairs (i < j) and images
-    (in the order of ``shifts``, which is lexicographic): the same arithmetic
-    as the numpy form (minimum image by ``dr - L round(dr / L)``, the shift
-    added as ``dr + shift L``, ``hypot``), so the same doubles, already in
-    (i, j, shift) order.  The numpy form cost ~80 us on 6 disks, a
-    fifteenth of an N = 6 jamming trial (its pressure).  Two passes: count,
-    then fill."""
-    n = pos.shape[0]
-    lx, ly = box[0], box[1]
-    out = 0
-    for rep in range(2):
-        if rep == 1:
-            pairs = np.empty((out, 2), dtype=np.int64)
-            sh_out = np.empty((out, 2), dtype=np.int64)
-            branch = np.empty((out, 2))
-            dist = np.empty(out)
-            out = 0
-        for i in range(n):
-            for j in range(i + 1, n):
-                dx = pos[j, 0] - pos[i, 0]
-                dy = pos[j, 1] - pos[i, 1]
-                dx = dx - lx * np.round(dx / lx)
-                dy = dy - ly * np.round(dy / ly)
-                s = 0.5 * (diam[i] + diam[j])
-                for q in range(shifts.shape[0]):
-                    bx = dx + shifts[q, 0] * lx
-                    by = dy + shifts[q, 1] * ly
-                    r = np.hypot(bx, by)
-                    if r < s:
-                        if rep == 1:
-                            pairs[out, 0], pairs[out, 1] = i, j
-                            sh_out[out, 0], sh_out[out, 1] = shifts[q, 0], shifts[q, 1]
-                            branch[out, 0], branch[out, 1] = bx, by
-                            dist[out] = r
-                        out += 1
-    return pairs, sh_out, branch, dist
 
 
 def backbone_mask(n: int, pairs: np.ndarray, min_contacts: int) -> np.ndarray:

@@ -316,15 +316,14 @@ class ConstraintSystem:
             prob = balance_problem(net, frictional=True, require_connected=False)
         except BalanceError:
             return -1.0
-        a, k = prob.matrix, prob.k
-        r = a.shape[0]
+        k, r = prob.k, prob.matrix.shape[0]
+        a_row, a_col, a_val = prob.coordinates()
         # variables [f_n (k) | f_t (k) | t], maximise t; rows [A f = 0 | sum f_n = 1 | t - f_n <= 0]
         # (HiGHS's default tolerances, as scipy's linprog used them)
         i = np.arange(k, dtype=np.int64)
-        rows = np.concatenate([np.repeat(np.arange(r, dtype=np.int64), np.diff(a.indptr)), np.full(k, r),
-                               r + 1 + i, r + 1 + i])
-        cols = np.concatenate([a.indices.astype(np.int64), i, i, np.full(k, 2 * k)])
-        vals = np.concatenate([a.data, np.ones(k), np.full(k, -1.0), np.ones(k)])
+        rows = np.concatenate([a_row, np.full(k, r), r + 1 + i, r + 1 + i])
+        cols = np.concatenate([a_col, i, i, np.full(k, 2 * k)])
+        vals = np.concatenate([a_val, np.ones(k), np.full(k, -1.0), np.ones(k)])
         value, index, start = compressed_arrays(cols, rows, vals, 2 * k + 1)
         cost = np.zeros(2 * k + 1)
         cost[-1] = -1.0

@@ -72,15 +72,14 @@ def _stacked_matrix(prob: BalanceProblem, phi: float) -> sp.csc_matrix:
     (scipy's block stacking cost ~1.4 ms per network at N = 6, its
     coordinate-list constructor ~0.1 ms)."""
     k = prob.k
-    a = prob.matrix
-    r = a.shape[0]
-    a_row = np.repeat(np.arange(r, dtype=np.int64), np.diff(a.indptr))
+    r = prob.matrix.shape[0]
+    a_row, a_col, a_val = prob.coordinates()
     c, s = math.cos(phi), math.sin(phi)
     i = np.arange(k, dtype=np.int64)
     plus, minus = r + 1 + i, r + 1 + k + i
     rows = np.concatenate([a_row, np.full(k, r), plus, plus, plus, minus, minus, minus])
-    cols = np.concatenate([a.indices.astype(np.int64), i, i, k + i, np.full(k, 2 * k), i, k + i, np.full(k, 2 * k)])
-    vals = np.concatenate([a.data, np.ones(k), np.full(k, -s), np.full(k, c), np.full(k, -1.0),
+    cols = np.concatenate([a_col, i, i, k + i, np.full(k, 2 * k), i, k + i, np.full(k, 2 * k)])
+    vals = np.concatenate([a_val, np.ones(k), np.full(k, -s), np.full(k, c), np.full(k, -1.0),
                            np.full(k, -s), np.full(k, -c), np.full(k, -1.0)])
     shape = (r + 1 + 2 * k, 2 * k + 1)
     data, indices, indptr = compressed_arrays(cols, rows, vals, shape[1])

@@ -64,6 +64,7 @@ HiGHS's tolerance can prove.
 from __future__ import annotations
 
 import math
+import sys
 import time
 from typing import Literal
 
@@ -157,7 +158,7 @@ def first_positive_root(c3: float, c2: float, c1: float, c0: float) -> float | N
             lo = t
         else:
             hi = t
-        if hi - lo <= 4.0 * 2.220446049250313e-16 * hi:
+        if hi - lo <= 4.0 * sys.float_info.epsilon * hi:
             break
         d = dp(t)
         step = t - v / d if d != 0.0 else None
@@ -245,18 +246,31 @@ class LPEstimator(StabilityEstimator):
         mu_hi = math.tan(hi)
         return mu_hi - math.tan(lo) <= self.params.rtol * mu_hi + self.params.atol
 
-    def _below(self, phi: float) -> float:
-        """Angle of ``tan(phi) (1 - rtol) - atol`` (clipped at 0)."""
-        return math.atan(max(math.tan(phi) * (1.0 - self.params.rtol) - self.params.atol, 0.0))
+    #: share of the tolerance at which the proof trial sits below a certificate: aimed at
+    #: the full tolerance, an infeasible proof failed the gap test of _gap_ok by round-off
+    #: on about half of the networks, and each failure cost one or two more LPs
+    PROOF_SHARE = 0.99
 
-    def _proof(self, phi: float) -> float:
-        """The proof trial below a certificate at ``phi``: :meth:`_below` with
-        99 % of the tolerance, so that an infeasible landing closes the gap
-        test of :meth:`_gap_ok` for certain (aimed at the full tolerance, the
-        test failed by round-off on about half of the networks, and each
-        failure cost one or two more LPs)."""
+    def _proof(self, hi: float) -> float:
+        """The proof trial below a certificate at ``hi``: :meth:`_below` at
+        ``PROOF_SHARE`` of the tolerance, then up towards ``hi`` by units in
+        the last place while the gap test would still fail (only where the
+        tolerance is a few ulps of the angle: rtol 1e-12 at mu ~ 100; at the
+        default rtol the share alone suffices), at most 64 of them."""
+        lo = self._below(hi, self.PROOF_SHARE)
+        for _ in range(64):
+            if self._gap_ok(lo, hi):
+                break
+            up = math.nextafter(lo, hi)
+            if not up < hi:
+                break
+            lo = up
+        return lo
+
+    def _below(self, phi: float, share: float = 1.0) -> float:
+        """Angle of ``tan(phi) (1 - share rtol) - share atol`` (clipped at 0)."""
         p = self.params
-        return math.atan(max(math.tan(phi) * (1.0 - 0.99 * p.rtol) - 0.99 * p.atol, 0.0))
+        return math.atan(max(math.tan(phi) * (1.0 - share * p.rtol) - share * p.atol, 0.0))
 
     def _above(self, phi: float) -> float:
         """Angle a quarter-tolerance above ``tan(phi)``."""
