@@ -48,7 +48,8 @@ compilation; old modules are left behind (a few kB each).  A constant
 imported from a file that defines none of those functions is frozen into
 the compiled code unseen, as in numba's own cache.
 
-Races: several processes may generate the same module at once.  Each writes
+Races: threads of one process bind under one lock (a module is put into
+``sys.modules`` before it has run). Several processes may generate the same module at once.  Each writes
 to its own temporary file and ``os.replace``s it into place; the contents are
 identical (numba stamps a cache by the source's hash), and numba's own cache
 writes are atomic the same way.
@@ -72,6 +73,7 @@ import os
 import sys
 import tempfile
 import textwrap
+import threading
 import types
 import warnings
 from pathlib import Path
@@ -237,6 +239,12 @@ def _write(path: Path, text: str) -> None:
         raise
 
 
+# bind from several threads of one process (units of a pipeline's stages run in threads by an
+# executor of threads): _load puts a module into sys.modules before it has run, and another thread
+# must not take it from there half-made. Reentrant: specialising a template binds its nested calls
+_LOCK = threading.RLock()
+
+
 def _load(template, funcs):
     if not all(_importable(f) for f in (template, *funcs)):
         raise _Unsupported("a function cannot be imported by name")
@@ -277,16 +285,20 @@ def bind(template, *funcs):
         return hit
     if not enabled():
         return functools.partial(template, *funcs)
-    try:
-        hit = _load(template, funcs)
-    except _Unsupported:
-        pass
-    except OSError as exc:
-        warnings.warn(f"bind: cannot write to {cache_dir()} ({exc}); compiling "
-                      f"{template.__name__} in this process", RuntimeWarning, stacklevel=2)
-    if hit is None:
-        hit = functools.partial(template, *funcs)
-    _BOUND[key] = hit
+    with _LOCK:
+        hit = _BOUND.get(key)
+        if hit is not None:
+            return hit
+        try:
+            hit = _load(template, funcs)
+        except _Unsupported:
+            pass
+        except OSError as exc:
+            warnings.warn(f"bind: cannot write to {cache_dir()} ({exc}); compiling "
+                          f"{template.__name__} in this process", RuntimeWarning, stacklevel=2)
+        if hit is None:
+            hit = functools.partial(template, *funcs)
+        _BOUND[key] = hit
     return hit
 
 

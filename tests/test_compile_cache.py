@@ -215,3 +215,35 @@ def test_processes_racing_on_an_empty_cache_agree(tmp_path):
     assert not list((tmp_path / "jit").glob("*.tmp"))
     warm = run_fresh(env)
     assert warm["templates_compiled"] == 0 and warm["misses"] == 0
+
+
+def test_threads_binding_the_same_loop_at_once_get_one_dispatcher(monkeypatch):
+    """bind from several threads of one process (a pipeline's stages side by
+    side on an executor of threads): without the lock one thread could take
+    the generated module from sys.modules before it had run (seen as
+    AttributeError: module ... has no attribute 'jam_floor')."""
+    import threading
+
+    relax = Fire().kernel(Frictionless())[0]
+    key = (jam, relax, doubled_springs)
+    first = jit.bind(*key)
+    for _ in range(5):
+        monkeypatch.delitem(jit._BOUND, key)
+        name = first.py_func.__module__
+        monkeypatch.delitem(sys.modules, name)        # the next bind runs _load again
+        barrier, out, errors = threading.Barrier(8), [], []
+
+        def race():
+            barrier.wait()
+            try:
+                out.append(jit.bind(*key))
+            except BaseException as exc:      # reported below
+                errors.append(exc)
+
+        threads = [threading.Thread(target=race) for _ in range(8)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        assert errors == [] and len(out) == 8 and all(f is out[0] for f in out) and jit.is_cached(out[0])
+        first = out[0]
