@@ -102,6 +102,10 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--scheduler", default=None, help="Dask scheduler address (dask executor)")
     r.add_argument("--no-progress", action="store_true")
     r.add_argument("--replace", action="store_true", help="discard a stored run of the same name")
+    r.add_argument("--stages", choices=["concurrent", "sequential"], default="concurrent",
+                   help="pipelines with --executor process or dask: run each stage as soon as the earlier "
+                        "stages it reads are done, side by side on one pool (concurrent, the default), or one "
+                        "after another in file order (sequential); the results are the same")
     r.add_argument("--set", action="append", default=[], dest="overrides", metavar="KEY=VALUE",
                    help="override a value of the file before validation (repeatable): KEY a dotted path "
                         "(trials, enumerator.params.dphi, stages.1.trials), VALUE read as YAML")
@@ -296,7 +300,8 @@ def cmd_run(args) -> int:
     executor = make_executor(args.executor, args.workers, args.scheduler)
     store = Store(args.db)
     try:
-        exp = run_experiment(cfg, store, executor, progress=not args.no_progress, replace=args.replace)
+        exp = run_experiment(cfg, store, executor, progress=not args.no_progress, replace=args.replace,
+                             stages=args.stages)
     except ConfigError as exc:
         raise _source_of(exc, args, cfg, store) from None
     names = [s.name for s in kinds[cfg.kind].stages(cfg)] + [exp.name]

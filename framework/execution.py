@@ -4,6 +4,11 @@ Every executor yields results *in the order of the units*, so the rows a
 run writes (and their ids) do not depend on the executor; each unit is a
 pure function of its seed, so the packings are bit-for-bit the same
 serially or in parallel.
+
+The process and Dask executors also offer ``shared()``: one pool for several
+maps at once, which a pipeline uses to run stages that do not read each
+other side by side (:func:`framework.experiments.run_stages`); the serial
+executor has none, and runs stages one after another.
 """
 from __future__ import annotations
 
@@ -11,6 +16,7 @@ import os
 import sys
 import time
 from collections import deque
+from contextlib import contextmanager
 from concurrent.futures import ProcessPoolExecutor
 from typing import Callable, Iterable, Iterator
 
@@ -56,6 +62,19 @@ def _watch_parent(parent: int, every: float = 1.0) -> None:
     threading.Thread(target=watch, name="families-parent-watch", daemon=True).start()
 
 
+class _Pool:
+    """What :meth:`ProcessExecutor.shared` and :meth:`DaskExecutor.shared`
+    hand out: ``map`` like the executor's, on one pool or client that several
+    maps use at once (the stages of a pipeline that run side by side, each
+    from its own thread; ``submit`` is thread-safe in both)."""
+
+    def __init__(self, submit: Callable, window: int):
+        self.submit, self.window = submit, window
+
+    def map(self, fn, kind, cfg_json, units):
+        yield from _windowed(lambda u: self.submit(fn, kind, cfg_json, u), units, self.window)
+
+
 class ProcessExecutor:
     """A local pool of worker processes (``--workers N``)."""
 
@@ -64,7 +83,9 @@ class ProcessExecutor:
     def __init__(self, workers: int | None = None):
         self.workers = workers or os.cpu_count() or 1
 
-    def map(self, fn, kind, cfg_json, units):
+    @contextmanager
+    def shared(self):
+        """One pool of worker processes for every ``map`` inside the block."""
         # Every unit goes to the pool, the first too: running one here first (to
         # compile once) left a worker idle for the whole of the first unit, the
         # longest one when kinds hand out the longest first (ExperimentKind.schedule).
@@ -72,9 +93,19 @@ class ProcessExecutor:
         # the workers compile side by side once, and both caches write atomically.
         # numba threads would oversubscribe the cores the pool already uses
         os.environ.setdefault("NUMBA_NUM_THREADS", "1")
-        with ProcessPoolExecutor(max_workers=self.workers, initializer=_watch_parent,
-                                 initargs=(os.getpid(),)) as pool:
-            yield from _windowed(lambda u: pool.submit(fn, kind, cfg_json, u), units, 2 * self.workers)
+        pool = ProcessPoolExecutor(max_workers=self.workers, initializer=_watch_parent, initargs=(os.getpid(),))
+        try:
+            yield _Pool(pool.submit, 2 * self.workers)
+        except BaseException:
+            # interrupted or failed: the units queued by every map (the stages side by
+            # side each keep a window in flight) are dropped, only those running finish
+            pool.shutdown(wait=True, cancel_futures=True)
+            raise
+        pool.shutdown(wait=True)
+
+    def map(self, fn, kind, cfg_json, units):
+        with self.shared() as pool:
+            yield from pool.map(fn, kind, cfg_json, units)
 
 
 class DaskExecutor:
@@ -86,7 +117,10 @@ class DaskExecutor:
     def __init__(self, scheduler: str | None = None, workers: int | None = None):
         self.scheduler, self.workers = scheduler, workers
 
-    def map(self, fn, kind, cfg_json, units):
+    @contextmanager
+    def shared(self):
+        """One client (and, without ``--scheduler``, one local cluster) for
+        every ``map`` inside the block."""
         try:
             from dask.distributed import Client, LocalCluster
         except ImportError:
@@ -100,11 +134,15 @@ class DaskExecutor:
             client = Client(cluster)
         try:
             window = 2 * max(1, sum(client.nthreads().values()))
-            yield from _windowed(lambda u: client.submit(fn, kind, cfg_json, u, pure=False), units, window)
+            yield _Pool(lambda fn, *args: client.submit(fn, *args, pure=False), window)
         finally:
             client.close()
             if cluster is not None:
                 cluster.close()
+
+    def map(self, fn, kind, cfg_json, units):
+        with self.shared() as pool:
+            yield from pool.map(fn, kind, cfg_json, units)
 
 
 def make_executor(name: str = "serial", workers: int | None = None, scheduler: str | None = None):

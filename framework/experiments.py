@@ -10,9 +10,16 @@ rows inside its transaction, and a ``finalize`` that derives summaries
 The engine (:func:`run_experiment`) makes runs resumable: an experiment is
 identified by its name and config hash; units already stored are skipped;
 each unit commits with all its rows in one transaction.
+
+Pipelines (:func:`run_stages`): a stage runs as soon as every earlier stage
+it reads is finished (:meth:`ExperimentKind.reads`), side by side with the
+others on one pool of workers, so that no worker idles while any stage has
+work; ``stages="sequential"`` runs them one after another in file order.
 """
 from __future__ import annotations
 
+import queue
+import threading
 import time
 from abc import ABC, abstractmethod
 from collections import deque
@@ -71,6 +78,27 @@ class ExperimentKind(ABC):
     def stages(self, cfg: ExperimentConfig, registry: Registry | None = None) -> list[ExperimentConfig]:
         """Experiments to run, in order, before this one's own units (pipelines)."""
         return []
+
+    def reads(self, cfg: ExperimentConfig) -> set[str]:
+        """Every string that may name an experiment whose stored rows ``cfg``
+        reads.  In a pipeline a stage waits for each *earlier* stage whose
+        name is in this set (:func:`stage_dependencies`).  Default: every
+        string value of the config (experiments are referred to by name,
+        ``{experiment: cs_n30}``, ``fits: [...]``); a string that only looks
+        like a stage's name costs concurrency, never correctness.  A kind that
+        reads stored results by any other route must override this."""
+        return {v for v in _strings(cfg.model_dump(mode="json")) if v != cfg.name}
+
+
+def _strings(value):
+    if isinstance(value, str):
+        yield value
+    elif isinstance(value, dict):
+        for v in value.values():
+            yield from _strings(v)
+    elif isinstance(value, (list, tuple)):
+        for v in value:
+            yield from _strings(v)
 
 
 class ExperimentConflict(ValueError):
@@ -147,9 +175,11 @@ POLL_SECONDS = 1.0
 
 
 def run_experiment(cfg: ExperimentConfig, store: Store, executor=None, progress: bool = True,
-                   replace: bool = False, registry: Registry | None = None, figures: bool = True) -> Experiment:
-    """Run (or resume) ``cfg`` (and the stages of a pipeline first), draw its
-    figures when ``figures``, and return its experiment row.
+                   replace: bool = False, registry: Registry | None = None, figures: bool = True,
+                   stages: str = "concurrent") -> Experiment:
+    """Run (or resume) ``cfg`` (and the stages of a pipeline first, see
+    :func:`run_stages` for ``stages``), draw its figures when ``figures``,
+    and return its experiment row.
 
     Several processes may run the same experiment on one database: each unit
     is claimed before it is computed (:meth:`Store.claim_unit`), so the
@@ -160,8 +190,7 @@ def run_experiment(cfg: ExperimentConfig, store: Store, executor=None, progress:
 
     reg = registry or default_registry()
     kind = experiment_kinds(reg)[cfg.kind]
-    for stage in kind.stages(cfg, reg):
-        run_experiment(stage, store, executor, progress, replace, reg, figures)
+    run_stages(kind.stages(cfg, reg), store, executor, progress, replace, reg, figures, stages)
     kind.check(cfg, store)
     chash = cfg.config_hash()
     exp = store.find_experiment(cfg.name)
@@ -216,9 +245,90 @@ def run_experiment(cfg: ExperimentConfig, store: Store, executor=None, progress:
     return exp
 
 
+STAGE_MODES = ("concurrent", "sequential")
+
+
+def stage_dependencies(stages: list[ExperimentConfig], registry: Registry | None = None) -> list[set[int]]:
+    """For each stage, the indices of the earlier stages it reads
+    (:meth:`ExperimentKind.reads`)."""
+    kinds = experiment_kinds(registry)
+    index = {}
+    deps = []
+    for k, stage in enumerate(stages):
+        reads = kinds[stage.kind].reads(stage)
+        deps.append({j for name, j in index.items() if name in reads})
+        index[stage.name] = k
+    return deps
+
+
+def run_stages(stages: list[ExperimentConfig], store: Store, executor=None, progress: bool = True,
+               replace: bool = False, registry: Registry | None = None, figures: bool = True,
+               mode: str = "concurrent") -> None:
+    """Run the stages of a pipeline.
+
+    ``mode="concurrent"`` (with an executor that has ``shared()``: process,
+    Dask): each stage starts, in a thread of its own, as soon as every
+    earlier stage it reads has finished (:func:`stage_dependencies`), and all
+    running stages hand their units to one shared pool, so a worker that
+    finishes the last unit of one stage takes up another stage's instead of
+    idling until the slowest unit of the stage is done (in the full paper,
+    4-23 % of each stage's wall time was such idling).  Each stage is an
+    ordinary run: its units, seeds and rows, and so every packing and
+    summary, are those of a sequential run; only the order of rows *between*
+    experiments (their ids) and the interleaving of progress bars depend on
+    timing.  When a stage fails, no further stage starts; those running
+    finish, and the first error is raised.
+
+    ``mode="sequential"``, or the serial executor: one stage after another in
+    file order."""
+    if mode not in STAGE_MODES:
+        raise ValueError(f"stages {mode!r}: accepted values are {', '.join(STAGE_MODES)}")
+    shared = getattr(executor, "shared", None)
+    if mode == "sequential" or shared is None or len(stages) < 2:
+        for stage in stages:
+            run_experiment(stage, store, executor, progress, replace, registry, figures)
+        return
+    deps = stage_dependencies(stages, registry)
+    results: queue.Queue = queue.Queue()
+
+    def work(k, pool):
+        try:
+            run_experiment(stages[k], store, pool, progress, replace, registry, figures)
+            results.put((k, None))
+        except BaseException as exc:     # reported to the pipeline's own thread
+            results.put((k, exc))
+
+    with shared() as pool:
+        started, finished, errors = set(), set(), []
+        while True:
+            if not errors:
+                for k in range(len(stages)):
+                    if k not in started and deps[k] <= finished:
+                        started.add(k)
+                        threading.Thread(target=work, args=(k, pool), daemon=True,
+                                         name=f"families-stage-{stages[k].name}").start()
+            if len(finished) + len(errors) == len(started):
+                break
+            try:
+                k, exc = results.get(timeout=POLL_SECONDS)
+            except queue.Empty:
+                continue
+            if exc is None:
+                finished.add(k)
+            else:
+                errors.append(exc)
+    if errors:
+        raise errors[0]
+
+
 def _advance(bar, n_done: int) -> None:
     if n_done > bar.n:
         bar.update(n_done - bar.n)
+
+
+# one stage at a time draws its figures (matplotlib's pyplot keeps global state) and
+# writes its summaries, when a pipeline runs stages side by side in threads
+_FINALIZE_LOCK = threading.Lock()
 
 
 def _finalize(kind, store, exp, cfg, figures):
@@ -232,7 +342,7 @@ def _finalize(kind, store, exp, cfg, figures):
         if status == "done":
             return store.find_experiment(cfg.name, exp.config_hash)
     try:
-        with Heartbeat(store, exp.id):
+        with Heartbeat(store, exp.id), _FINALIZE_LOCK:
             summary = kind.finalize(store, exp, cfg)
             if figures and cfg.figures:
                 from pathlib import Path
@@ -253,5 +363,5 @@ def _finalize(kind, store, exp, cfg, figures):
     return exp
 
 
-__all__ = ["ExperimentKind", "Unit", "run_experiment", "experiment_kinds", "load", "ConfigError",
+__all__ = ["ExperimentKind", "Unit", "run_experiment", "run_stages", "stage_dependencies", "STAGE_MODES", "experiment_kinds", "load", "ConfigError",
            "ExperimentConflict"]
