@@ -109,7 +109,8 @@ def main(argv=None):
             cfg_path = Path(tmp) / "bench_paper.yaml"
             cfg_path.write_text(yaml.safe_dump(tradeoff, sort_keys=False))
             cmd = [sys.executable, "-m", "framework.cli", "--db", args.db, "run", str(cfg_path),
-                   "--executor", "process", "--workers", str(args.workers), "--no-progress"]
+                   "--executor", "process", "--workers", str(args.workers), "--no-progress",
+                   "--stages", "sequential"]
             t0 = time.perf_counter()
             subprocess.run(cmd, check=True, cwd=ROOT, stdout=subprocess.DEVNULL, env={**os.environ})
             total = time.perf_counter() - t0

@@ -70,6 +70,8 @@ BENCHMARKS = [
           what="seconds per N = 6 frictionless trial against the code before issue 15, same packings"),
     Bench("bench_spring_units", ["--units", "parent=1/m=1", "--repeats", "1"], [],
           what="spring-network units of this checkout against a baseline commit, side by side"),
+    Bench("bench_stages", ["--file", "experiments/quickstart.yaml", "--repeats", "1"], [],
+          what="a pipeline's stages one after another against side by side (2 workers), same results"),
     Bench("backbone_forms", ["--fitted", "cs_n30:30", "--targets", "cs_n64:64"], [], database=True,
           what="log L of the measured N' under the binomial and normal forms"),
     Bench("mc_vs_lp", ["--sets", "cs_n30:1.47:3", "--budgets", "1000x1", "10000x1"], [], database=True,
