@@ -271,8 +271,9 @@ def run_stages(stages: list[ExperimentConfig], store: Store, executor=None, prog
     earlier stage it reads has finished (:func:`stage_dependencies`), and all
     running stages hand their units to one shared pool, so a worker that
     finishes the last unit of one stage takes up another stage's instead of
-    idling until the slowest unit of the stage is done (in the full paper,
-    4-23 % of each stage's wall time was such idling).  Each stage is an
+    idling until the slowest unit of the stage is done (in the last full
+    sequential run of the paper, 6-16 % of each large stage's wall time,
+    about 290 s of 2161; docs/performance.md, 'Stages side by side').  Each stage is an
     ordinary run: its units, seeds and rows, and so every packing and
     summary, are those of a sequential run; only the order of rows *between*
     experiments (their ids) and the interleaving of progress bars depend on
