@@ -27,6 +27,7 @@ Exit code 1 when anything differs.
 from __future__ import annotations
 
 import argparse
+import collections
 import json
 import os
 import re
@@ -115,14 +116,15 @@ def canonical(path: Path) -> dict[str, dict]:
     for e, m, mu, measure, volume, nb in c.execute(
             "select experiment_id, m, mu, measure, volume, n_branches from volumes"):
         out["volumes"][(exp[e], m, mu, measure)] = (volume, nb)
-    branch = {}
+    branch, same = {}, collections.Counter()
     cols = [r[1] for r in c.execute("pragma table_info(branches)")]
     for row in c.execute("select * from branches"):
         r = dict(zip(cols, row))
         info = {k: v for k, v in json.loads(r["info"] or "{}").items() if not _timing(k)}
         key = (exp[r["experiment_id"]], unit.get(r["unit_id"]), pk.get(r["parent_packing_id"]), r["m"],
                r["broken"], r["measure"])
-        key = key + (sum(1 for k in out["branches"] if k[:6] == key),)   # several branches may share the rest
+        same[key] += 1                        # several branches may share the rest: their rank in row order
+        key = key + (same[key] - 1,)
         branch[r["id"]] = key
         out["branches"][key] = (r["solver"], r["n_points"], r["end_reason"], r["genuine"],
                                 json.dumps(info, sort_keys=True))
@@ -183,8 +185,9 @@ def main(argv=None):
     seq, con = min(walls["sequential"]), min(walls["concurrent"])
     print(f"\nwall, minimum over repeats: sequential {seq:.1f} s, concurrent {con:.1f} s, "
           f"sequential / concurrent {seq / con:.2f}")
-    diff = differences(canonical(dbs["sequential"]), canonical(dbs["concurrent"]))
-    counts = {t: len(v) for t, v in canonical(dbs["sequential"]).items()}
+    seq_rows = canonical(dbs["sequential"])
+    diff = differences(seq_rows, canonical(dbs["concurrent"]))
+    counts = {t: len(v) for t, v in seq_rows.items()}
     print("same results: " + ", ".join(f"{t} {counts[t] - diff[t]}/{counts[t]}" for t in counts))
     return 1 if any(diff.values()) else 0
 

@@ -31,6 +31,7 @@ import sys
 from pathlib import Path
 
 from framework.config import ConfigError
+from framework.execution import STAGE_MODES
 from framework.plugins import UnknownPlugin
 from framework.store import ReadOnlyQuery, StoreError
 
@@ -102,7 +103,7 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--scheduler", default=None, help="Dask scheduler address (dask executor)")
     r.add_argument("--no-progress", action="store_true")
     r.add_argument("--replace", action="store_true", help="discard a stored run of the same name")
-    r.add_argument("--stages", choices=["concurrent", "sequential"], default="concurrent",
+    r.add_argument("--stages", choices=STAGE_MODES, default=STAGE_MODES[0],
                    help="pipelines with --executor process or dask: run each stage as soon as the earlier "
                         "stages it reads are done, side by side on one pool (concurrent, the default), or one "
                         "after another in file order (sequential); the results are the same")

@@ -21,6 +21,10 @@ from concurrent.futures import ProcessPoolExecutor
 from typing import Callable, Iterable, Iterator
 
 
+#: how a pipeline runs its stages (framework.experiments.run_stages; families run --stages)
+STAGE_MODES = ("concurrent", "sequential")
+
+
 class SerialExecutor:
     name = "serial"
 

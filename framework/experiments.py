@@ -245,9 +245,6 @@ def run_experiment(cfg: ExperimentConfig, store: Store, executor=None, progress:
     return exp
 
 
-STAGE_MODES = ("concurrent", "sequential")
-
-
 def stage_dependencies(stages: list[ExperimentConfig], registry: Registry | None = None) -> list[set[int]]:
     """For each stage, the indices of the earlier stages it reads
     (:meth:`ExperimentKind.reads`)."""
@@ -282,6 +279,8 @@ def run_stages(stages: list[ExperimentConfig], store: Store, executor=None, prog
 
     ``mode="sequential"``, or the serial executor: one stage after another in
     file order."""
+    from framework.execution import STAGE_MODES
+
     if mode not in STAGE_MODES:
         raise ValueError(f"stages {mode!r}: accepted values are {', '.join(STAGE_MODES)}")
     shared = getattr(executor, "shared", None)
@@ -364,5 +363,5 @@ def _finalize(kind, store, exp, cfg, figures):
     return exp
 
 
-__all__ = ["ExperimentKind", "Unit", "run_experiment", "run_stages", "stage_dependencies", "STAGE_MODES", "experiment_kinds", "load", "ConfigError",
-           "ExperimentConflict"]
+__all__ = ["ExperimentKind", "Unit", "run_experiment", "run_stages", "stage_dependencies", "experiment_kinds", "load",
+           "ConfigError", "ExperimentConflict"]
