@@ -2,19 +2,23 @@
 docs/performance.md, 'Stages side by side').
 
     .venv/bin/python benchmarks/bench_stages.py [--file experiments/paper.yaml] [--scale 0.1]
-        [--families 2] [--workers 2] [--repeats 1] [--keep DIR]
+        [--families 2] [--workers 2] [--repeats 1] [--modes sequential concurrent]
+        [--baseline REV] [--keep DIR]
 
 Runs ``families run FILE --executor process --workers W --stages MODE`` for
 MODE = sequential and concurrent, each from a fresh SQLite database, the two
 alternating (the first repeat starts with sequential, the next with
 concurrent, ...), and prints per run the wall seconds of the whole command
-and the CPU seconds of its work units.  ``experiments/paper.yaml`` is
+and the CPU seconds of its work units.  ``--baseline REV`` adds the
+concurrent stages of another commit (a temporary git worktree; its own
+code runs the same reduced file), to measure a change of the scheduler;
+``--modes`` picks the modes of this checkout.  ``experiments/paper.yaml`` is
 reduced as in ``bench_paper.py`` (every ensemble's trials times
 ``--scale``, the spring network on ``--families`` parents, the mu_min
 stage's packings times ``--scale``; no figures); other files run as they
 are.
 
-Then it checks that the two modes stored the same results: every row of
+Then it checks that every run stored the results of the first: every row of
 packings, mu_min, observables, fits, volumes, branches and branch points,
 keyed by what identifies it (experiment name, unit key, trial; a packing
 referred to by such a key, not by its row id, which depends on the order in
@@ -154,6 +158,11 @@ def main(argv=None):
     ap.add_argument("--families", type=int, default=2, help="experiments/paper.yaml only: spring-network parents")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--repeats", type=int, default=1)
+    ap.add_argument("--modes", nargs="+", choices=MODES, default=list(MODES),
+                    help="stage modes of this checkout to run (default: both)")
+    ap.add_argument("--baseline", default=None, metavar="REV",
+                    help="also run REV (a git revision, checked out into a temporary worktree) with concurrent "
+                         "stages, alternating with this checkout's runs")
     ap.add_argument("--keep", default=None, help="folder to keep the databases in (default: a temporary one)")
     args = ap.parse_args(argv)
     tmp = tempfile.TemporaryDirectory()
@@ -165,31 +174,49 @@ def main(argv=None):
         what = f"experiments/paper.yaml reduced (scale {args.scale}, {args.families} spring-network parents)"
     else:
         cfg_path, what = Path(args.file).resolve(), args.file
+    # (label, code tree, stage mode)
+    variants = [(mode, ROOT, mode) for mode in args.modes]
+    if args.baseline:
+        tree = Path(tmp.name) / "baseline"
+        subprocess.run(["git", "worktree", "add", "-f", "--detach", str(tree), args.baseline], cwd=ROOT, check=True,
+                       capture_output=True)
+        variants.insert(0, (f"concurrent@{args.baseline}", tree, "concurrent"))
     print(f"bench_stages: {what}, --executor process --workers {args.workers}\n")
     print("| repeat | stages | wall s | unit CPU s |")
     print("|---:|---|---:|---:|")
-    walls: dict[str, list[float]] = {m: [] for m in MODES}
+    walls: dict[str, list[float]] = {label: [] for label, _, _ in variants}
     dbs: dict[str, Path] = {}
-    for rep in range(args.repeats):
-        for mode in (MODES if rep % 2 == 0 else MODES[::-1]):
-            db = folder / f"{mode}_{rep}.db"
-            db.unlink(missing_ok=True)
-            cmd = [sys.executable, "-m", "framework.cli", "--db", f"sqlite:///{db}", "run", str(cfg_path),
-                   "--executor", "process", "--workers", str(args.workers), "--no-progress", "--stages", mode]
-            t0 = time.perf_counter()
-            subprocess.run(cmd, check=True, cwd=ROOT, stdout=subprocess.DEVNULL, env={**os.environ})
-            wall = time.perf_counter() - t0
-            walls[mode].append(wall)
-            dbs.setdefault(mode, db)
-            print(f"| {rep} | {mode} | {wall:.1f} | {cpu_seconds(db):.1f} |", flush=True)
-    seq, con = min(walls["sequential"]), min(walls["concurrent"])
-    print(f"\nwall, minimum over repeats: sequential {seq:.1f} s, concurrent {con:.1f} s, "
-          f"sequential / concurrent {seq / con:.2f}")
-    seq_rows = canonical(dbs["sequential"])
-    diff = differences(seq_rows, canonical(dbs["concurrent"]))
-    counts = {t: len(v) for t, v in seq_rows.items()}
-    print("same results: " + ", ".join(f"{t} {counts[t] - diff[t]}/{counts[t]}" for t in counts))
-    return 1 if any(diff.values()) else 0
+    try:
+        for rep in range(args.repeats):
+            for label, tree, mode in (variants if rep % 2 == 0 else variants[::-1]):
+                db = folder / f"{label.replace('@', '_')}_{rep}.db"
+                db.unlink(missing_ok=True)
+                cmd = [sys.executable, "-m", "framework.cli", "--db", f"sqlite:///{db}", "run", str(cfg_path),
+                       "--executor", "process", "--workers", str(args.workers), "--no-progress", "--stages", mode]
+                t0 = time.perf_counter()
+                subprocess.run(cmd, check=True, cwd=tree, stdout=subprocess.DEVNULL,
+                               env={**os.environ, "PYTHONPATH": str(tree)})
+                wall = time.perf_counter() - t0
+                walls[label].append(wall)
+                dbs.setdefault(label, db)
+                print(f"| {rep} | {label} | {wall:.1f} | {cpu_seconds(db):.1f} |", flush=True)
+    finally:
+        if args.baseline:
+            subprocess.run(["git", "worktree", "remove", "--force", str(tree)], cwd=ROOT, capture_output=True)
+    best = {label: min(w) for label, w in walls.items()}
+    first = variants[0][0]
+    print("\nwall, minimum over repeats: " + ", ".join(f"{label} {w:.1f} s" for label, w in best.items()))
+    for label in list(best)[1:]:
+        print(f"{first} / {label}: {best[first] / best[label]:.2f}")
+    ref = canonical(dbs[first])
+    counts = {t: len(v) for t, v in ref.items()}
+    bad = False
+    for label in list(dbs)[1:]:
+        diff = differences(ref, canonical(dbs[label]))
+        bad = bad or any(diff.values())
+        print(f"same results, {first} and {label}: " +
+              ", ".join(f"{t} {counts[t] - diff[t]}/{counts[t]}" for t in counts))
+    return 1 if bad else 0
 
 
 if __name__ == "__main__":

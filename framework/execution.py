@@ -12,12 +12,15 @@ executor has none, and runs stages one after another.
 """
 from __future__ import annotations
 
+import heapq
+import itertools
 import os
 import sys
+import threading
 import time
 from collections import deque
 from contextlib import contextmanager
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import CancelledError, Future, ProcessPoolExecutor
 from typing import Callable, Iterable, Iterator
 
 
@@ -70,13 +73,84 @@ class _Pool:
     """What :meth:`ProcessExecutor.shared` and :meth:`DaskExecutor.shared`
     hand out: ``map`` like the executor's, on one pool or client that several
     maps use at once (the stages of a pipeline that run side by side, each
-    from its own thread; ``submit`` is thread-safe in both)."""
+    from its own thread), and ``at(priority)``, a view whose ``map`` hands its
+    units out before those of maps with a larger number.
 
-    def __init__(self, submit: Callable, window: int):
-        self.submit, self.window = submit, window
+    Order.  The stages side by side each keep ``window`` units claimed and
+    submitted; served first come, first served, a stage that others wait for
+    could queue behind many long units of stages nobody waits for (in the
+    full paper run of 61bbb8e, the 20 half-second units of the N = 6 count
+    that the spring network reads waited 12 minutes behind the ensembles').
+    With ``slots`` (the process pool: its number of workers) at most that many
+    units are in the pool at once and the others wait here, in a heap by
+    (priority, order of submission); each finished unit sends out the first
+    of the heap.  A unit that runs is never preempted: the first units to
+    reach the pool take the free slots, whatever stage they come from.  Without ``slots`` (Dask) the priority goes to the backend:
+    ``submit(fn, *args, priority=p)``, whose scheduler orders its own queue.
+    The order changes when a unit runs, never what it computes."""
+
+    def __init__(self, submit: Callable, window: int, slots: int | None = None):
+        self.submit, self.window, self.slots = submit, window, slots
+        self._lock = threading.Lock()
+        self._waiting: list = []          # heap of (priority, sequence, proxy future, fn, args)
+        self._sequence = itertools.count()
+        self._busy = 0
+
+    def at(self, priority: int) -> "_Prioritised":
+        return _Prioritised(self, priority)
+
+    def map(self, fn, kind, cfg_json, units, priority: int = 0):
+        yield from _windowed(lambda u: self._send(priority, fn, (kind, cfg_json, u)), units, self.window)
+
+    def _send(self, priority: int, fn, args):
+        if self.slots is None:
+            return self.submit(fn, *args, priority=priority)
+        proxy = Future()
+        with self._lock:
+            heapq.heappush(self._waiting, (priority, next(self._sequence), proxy, fn, args))
+        self._dispatch()
+        return proxy
+
+    def _dispatch(self) -> None:
+        """Send waiting units to the pool while it has free slots; called on
+        every submission and from every finished unit's callback."""
+        while True:
+            with self._lock:
+                if self._busy >= self.slots or not self._waiting:
+                    return
+                priority, _, proxy, fn, args = heapq.heappop(self._waiting)
+                if not proxy.set_running_or_notify_cancel():
+                    continue                      # cancelled while it waited (_windowed's cleanup)
+                self._busy += 1
+            try:
+                inner = self.submit(fn, *args)
+            except BaseException as exc:          # e.g. the pool is shutting down
+                with self._lock:
+                    self._busy -= 1
+                proxy.set_exception(exc)
+                continue
+            inner.add_done_callback(lambda done, proxy=proxy: self._finished(proxy, done))
+
+    def _finished(self, proxy: Future, done) -> None:
+        with self._lock:
+            self._busy -= 1
+        if done.cancelled():
+            proxy.set_exception(CancelledError())
+        elif done.exception() is not None:
+            proxy.set_exception(done.exception())
+        else:
+            proxy.set_result(done.result())
+        self._dispatch()
+
+
+class _Prioritised:
+    """``_Pool.at(priority)``: an executor-like view for one stage."""
+
+    def __init__(self, pool: _Pool, priority: int):
+        self.pool, self.priority = pool, priority
 
     def map(self, fn, kind, cfg_json, units):
-        yield from _windowed(lambda u: self.submit(fn, kind, cfg_json, u), units, self.window)
+        return self.pool.map(fn, kind, cfg_json, units, priority=self.priority)
 
 
 class ProcessExecutor:
@@ -99,7 +173,7 @@ class ProcessExecutor:
         os.environ.setdefault("NUMBA_NUM_THREADS", "1")
         pool = ProcessPoolExecutor(max_workers=self.workers, initializer=_watch_parent, initargs=(os.getpid(),))
         try:
-            yield _Pool(pool.submit, 2 * self.workers)
+            yield _Pool(pool.submit, 2 * self.workers, slots=self.workers)
         except BaseException:
             # interrupted or failed: the units queued by every map (the stages side by
             # side each keep a window in flight) are dropped, only those running finish
@@ -138,7 +212,9 @@ class DaskExecutor:
             client = Client(cluster)
         try:
             window = 2 * max(1, sum(client.nthreads().values()))
-            yield _Pool(lambda fn, *args: client.submit(fn, *args, pure=False), window)
+            # dask runs the task with the *highest* priority first
+            yield _Pool(lambda fn, *args, priority=0: client.submit(fn, *args, pure=False, priority=-priority),
+                        window)
         finally:
             client.close()
             if cluster is not None:

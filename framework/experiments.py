@@ -258,6 +258,20 @@ def stage_dependencies(stages: list[ExperimentConfig], registry: Registry | None
     return deps
 
 
+def stage_priorities(deps: list[set[int]]) -> list[int]:
+    """The order in which the shared pool serves the units of stages side by
+    side (smaller first): the stages that another stage reads, in file order,
+    then the others, in file order.  A stage others wait for is cheap to
+    hurry and dear to delay (the N = 6 count, 10 s of units, holds back the
+    spring network's 1000); a stage nobody waits for, served last, ends the
+    run with the units of whatever is left, so the stages whose units are
+    many and short (the spring network, mu_min) fill the end instead of one
+    long unit of an ensemble."""
+    waited = set().union(*deps) if deps else set()
+    ranked = [k for k in range(len(deps)) if k in waited] + [k for k in range(len(deps)) if k not in waited]
+    return [ranked.index(k) for k in range(len(deps))]
+
+
 def run_stages(stages: list[ExperimentConfig], store: Store, executor=None, progress: bool = True,
                replace: bool = False, registry: Registry | None = None, figures: bool = True,
                mode: str = "concurrent") -> None:
@@ -274,8 +288,9 @@ def run_stages(stages: list[ExperimentConfig], store: Store, executor=None, prog
     ordinary run: its units, seeds and rows, and so every packing and
     summary, are those of a sequential run; only the order of rows *between*
     experiments (their ids) and the interleaving of progress bars depend on
-    timing.  When a stage fails, no further stage starts; those running
-    finish, and the first error is raised.
+    timing.  The pool serves the stages' units in the order of
+    :func:`stage_priorities`.  When a stage fails, no further stage starts;
+    those running finish, and the first error is raised.
 
     ``mode="sequential"``, or the serial executor: one stage after another in
     file order."""
@@ -289,11 +304,12 @@ def run_stages(stages: list[ExperimentConfig], store: Store, executor=None, prog
             run_experiment(stage, store, executor, progress, replace, registry, figures)
         return
     deps = stage_dependencies(stages, registry)
+    order = stage_priorities(deps)
     results: queue.Queue = queue.Queue()
 
     def work(k, pool):
         try:
-            run_experiment(stages[k], store, pool, progress, replace, registry, figures)
+            run_experiment(stages[k], store, pool.at(order[k]), progress, replace, registry, figures)
             results.put((k, None))
         except BaseException as exc:     # reported to the pipeline's own thread
             results.put((k, exc))
@@ -363,5 +379,5 @@ def _finalize(kind, store, exp, cfg, figures):
     return exp
 
 
-__all__ = ["ExperimentKind", "Unit", "run_experiment", "run_stages", "stage_dependencies", "experiment_kinds", "load",
-           "ConfigError", "ExperimentConflict"]
+__all__ = ["ExperimentKind", "Unit", "run_experiment", "run_stages", "stage_dependencies", "stage_priorities",
+           "experiment_kinds", "load", "ConfigError", "ExperimentConflict"]

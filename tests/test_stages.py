@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from framework.execution import ProcessExecutor, _Pool
-from framework.experiments import experiment_kinds, load, run_experiment, stage_dependencies
+from framework.experiments import experiment_kinds, load, run_experiment, stage_dependencies, stage_priorities
 from framework.plugins import default_registry
 from framework.store import Store
 
@@ -50,6 +50,63 @@ def test_the_paper_pipeline_waits_only_for_what_each_stage_reads():
     assert deps["disk_mu_star"] == ensembles
 
 
+def test_the_stages_others_read_are_served_first_in_the_paper():
+    """The N = 6 count (which the spring network reads) and the ensembles
+    (which the fits read) before the spring network and mu_min, which no
+    stage reads; file order within each group."""
+    reg = default_registry()
+    cfg = load(ROOT / "experiments" / "paper.yaml", reg)
+    stages = experiment_kinds(reg)["pipeline"].stages(cfg, reg)
+    names = [s.name for s in stages]
+    order = stage_priorities(stage_dependencies(stages, reg))
+    assert sorted(order) == list(range(len(stages)))
+    rank = dict(zip(names, order))
+    assert rank["n6_frictionless"] == 0
+    assert rank["n6_frictionless"] < rank["cs_n30"] < rank["cs_n64"] < rank["cs_n128"] < rank["n6_spring_network"]
+    assert rank["fit_n30_unity"] < rank["n6_spring_network"] < rank["mu_min_n30"] < rank["disk_mu_star"]
+    assert max(rank.values()) == rank[names[-1]]
+
+
+def test_the_shared_pool_hands_out_by_priority_then_in_order():
+    """One slot, held by a unit that waits until every other unit is queued:
+    then the queued units run priority 0 first, each priority in the order
+    it was submitted, whatever order the maps submitted in."""
+    ran, release = [], threading.Event()
+
+    def unit(kind, cfg_json, u):
+        if u == "hold":
+            release.wait(timeout=60)
+        ran.append(u)
+        return u
+
+    with ThreadPoolExecutor(max_workers=4) as threads:
+        pool = _Pool(threads.submit, window=8, slots=1)
+        held = pool._send(0, unit, ("k", "{}", "hold"))
+        late = [pool._send(1, unit, ("k", "{}", f"late{i}")) for i in range(3)]
+        early = [pool._send(0, unit, ("k", "{}", f"early{i}")) for i in range(3)]
+        release.set()
+        assert [f.result(timeout=60) for f in [held] + early + late]
+    assert ran == ["hold", "early0", "early1", "early2", "late0", "late1", "late2"]
+
+
+def test_a_cancelled_waiting_unit_never_runs():
+    ran, release = [], threading.Event()
+
+    def unit(kind, cfg_json, u):
+        if u == "hold":
+            release.wait(timeout=60)
+        ran.append(u)
+
+    with ThreadPoolExecutor(max_workers=2) as threads:
+        pool = _Pool(threads.submit, window=8, slots=1)
+        held = pool._send(0, unit, ("k", "{}", "hold"))
+        dropped, kept = pool._send(0, unit, ("k", "{}", "dropped")), pool._send(0, unit, ("k", "{}", "kept"))
+        assert dropped.cancel()
+        release.set()
+        held.result(timeout=60), kept.result(timeout=60)
+    assert ran == ["hold", "kept"]
+
+
 class _ThreadExecutor:
     """An executor whose ``shared()`` pool runs units in threads of this
     process, with a hook called at every submission."""
@@ -62,17 +119,20 @@ class _ThreadExecutor:
         with ThreadPoolExecutor(max_workers=2) as pool:
             def submit(fn, kind, cfg_json, unit):
                 return pool.submit(self.on_submit(fn, cfg_json), kind, cfg_json, unit)
-            yield _Pool(submit, 4)
+            yield _Pool(submit, 4, slots=2)
 
 
 def test_an_independent_stage_is_dispatched_while_another_is_in_flight(db_url, write_yaml):
-    """The units of ``first`` do not return until a unit of ``second`` has
-    been handed to the pool: run one after another, that never happens and
-    the wait times out.  ``reads_first`` is dispatched only once ``first``
-    is stored."""
+    """The first unit of ``first`` to run does not return until a unit of
+    ``second`` has been handed to the pool: run one after another, that
+    never happens and the wait times out.  (Only one unit waits: ``first``
+    is read by another stage, so its units go out before ``second``'s, and
+    with both slots held by waiting units nothing of ``second`` could start.)
+    ``reads_first`` is dispatched only once ``first`` is stored."""
     second_seen = threading.Event()
     store = Store(db_url)
     problems = []
+    waiter = threading.Lock()
 
     def on_submit(fn, cfg_json):
         name = __import__("json").loads(cfg_json)["name"]
@@ -82,7 +142,7 @@ def test_an_independent_stage_is_dispatched_while_another_is_in_flight(db_url, w
             problems.append("reads_first dispatched before first was done")
 
         def run(*args):
-            if name == "first" and not second_seen.wait(timeout=60):
+            if name == "first" and waiter.acquire(blocking=False) and not second_seen.wait(timeout=60):
                 problems.append("no unit of 'second' was dispatched while 'first' was in flight")
             return fn(*args)
         return run

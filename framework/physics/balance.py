@@ -464,13 +464,16 @@ def friction_ratio(f_n: np.ndarray, f_t: np.ndarray, zero_tol: float = 0.0) -> f
 
 
 def check_certificate(network: ContactNetwork, f_n: np.ndarray, f_t: np.ndarray,
-                      zero_tol: float = 0.0) -> Certificate:
+                      zero_tol: float = 0.0, problem: BalanceProblem | None = None) -> Certificate:
     """Recompute, from the forces alone, what they prove (nothing is trusted).
 
     ``f_n``/``f_t`` are full-length (ordered like ``network.pairs``): ``f_t``
     (K,) along t in 2D, (K, 3) lab-frame vectors in 3D.  The balance matrix
-    is rebuilt from the network's geometry.  In 3D a part of ``f_t`` along
-    the contact normal is not a tangential force; its size counts toward the
+    is built from the network's geometry by :func:`balance_problem`, or is
+    ``problem``, the frictional balance problem of this network that the
+    caller built with that same function (an estimator that solved on it:
+    the same matrix, not built twice).  In 3D a part of ``f_t`` along the
+    contact normal is not a tangential force; its size counts toward the
     residual (the matrix sees only the tangent-plane components).
     """
     d = network.d
@@ -481,7 +484,14 @@ def check_certificate(network: ContactNetwork, f_n: np.ndarray, f_t: np.ndarray,
     if fn.shape != (len(network.pairs),) or ft.shape != want:
         raise ValueError(f"forces must have one entry per contact ({len(network.pairs)}): f_n (K,), "
                          f"f_t {want} in {d}D; got f_n {fn.shape}, f_t {ft.shape}")
-    prob = balance_problem(network, frictional=True, require_connected=False)
+    if problem is None:
+        prob = balance_problem(network, frictional=True, require_connected=False)
+    elif not problem.frictional or problem.n_contacts_total != len(network.pairs):
+        raise ValueError("problem: the frictional balance problem of this network is needed "
+                         f"(got frictional={problem.frictional} over {problem.n_contacts_total} contacts, "
+                         f"the network has {len(network.pairs)})")
+    else:
+        prob = problem
     fmax = float(np.max(fn[prob.contacts], initial=0.0))
     if not fmax > 0.0:
         return Certificate(float("inf"), float("-inf"), float("inf"), fmax, 0)

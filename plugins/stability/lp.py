@@ -238,7 +238,7 @@ class LPEstimator(StabilityEstimator):
         fn, ft = prob.split(f)
         total = float(np.sum(fn))
         fn, ft = fn / total, ft / total
-        cert = check_certificate(network, fn, ft)
+        cert = check_certificate(network, fn, ft, problem=prob)
         return self.result(cert.max_ratio, fn, ft, status, time.perf_counter() - t0, cert.residual, info)
 
     # ------------------------------------------------------------------
