@@ -359,6 +359,16 @@ class StabilityEstimator(Plugin):
     def mu_min(self, network: ContactNetwork) -> MuMinResult:
         """Compute mu_min of ``network`` (non-rattler backbone)."""
 
+    def mu_min_near(self, network: ContactNetwork, near: float) -> MuMinResult:
+        """mu_min of ``network`` when a value near ``near`` is expected (a
+        neighbouring point of a continuous family, such as the previous node
+        of a spring-network branch).  What is returned meets the same
+        tolerance and carries the same kind of certificate as
+        :meth:`mu_min`; an estimator whose search can start from a guess
+        overrides this (``lp`` does), the others compute :meth:`mu_min`, as
+        this default does."""
+        return self.mu_min(network)
+
 
 # --------------------------------------------------------------------------
 # ProbabilityModel

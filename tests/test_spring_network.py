@@ -58,6 +58,49 @@ def _periodic_distance(a, b, box):
 
 
 # -- constraints and the parent -----------------------------------------------
+def _numpy_residual(sysm, u, lam):
+    """The array expressions the compiled residual replaced (commit f52db10)."""
+    X, _ = sysm.split(u)
+    r = sysm.bars(u)
+    g = np.hypot(r[:, 0], r[:, 1]) / sysm.s - sysm.lambdas_full(lam)
+    return np.concatenate([g, X.mean(axis=0) - sysm.x0.mean(axis=0)])
+
+
+def _numpy_jacobian(sysm, u):
+    r = sysm.bars(u)
+    d = np.hypot(r[:, 0], r[:, 1])
+    nrm = r / (d * sysm.s)[:, None]
+    k, n = sysm.k, sysm.n_prime
+    J = np.zeros((k + 2, 2 * n + 1))
+    rows = np.arange(k)
+    for comp in (0, 1):
+        J[rows, 2 * sysm.pairs[:, 1] + comp] += nrm[:, comp]
+        J[rows, 2 * sysm.pairs[:, 0] + comp] -= nrm[:, comp]
+    J[rows, -1] = np.sum(nrm * sysm.images, axis=1)
+    J[k, 0:2 * n:2] = 1.0 / n
+    J[k + 1, 1:2 * n:2] = 1.0 / n
+    return J
+
+
+def test_compiled_residual_and_jacobian_are_the_numpy_ones_bit_for_bit(parents):
+    """Same operations in the same order: equal to the last bit (and the
+    sign of zeros), at the parents and at random states around them, so
+    that the branches traced are those of the numpy code."""
+    rng = np.random.default_rng(3)
+    sn = SpringNetwork()
+    for parent in parents:
+        base = sn.system(parent)
+        for broken in ((), (0,), (1, 4)):
+            sysm = base.with_broken(broken)
+            for scale in (0.0, 1e-9, 1e-3, 0.1):
+                u = sysm.u0() + scale * rng.standard_normal(sysm.u0().shape)
+                lam = 1.0 + 0.3 * rng.random(sysm.m)
+                for new, ref in ((sysm.residual(u, lam), _numpy_residual(sysm, u, lam)),
+                                 (sysm.jacobian(u), _numpy_jacobian(sysm, u))):
+                    assert new.shape == ref.shape and new.dtype == ref.dtype
+                    assert np.array_equal(new.view(np.int64), ref.view(np.int64))
+
+
 def test_lambda_one_reproduces_parent(parents):
     sn = SpringNetwork()
     for parent in parents:

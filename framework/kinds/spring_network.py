@@ -200,15 +200,24 @@ class SpringNetworkKind(ExperimentKind):
                 "estimator": estimator.describe(), "enumerator": enum.describe()}
 
     @staticmethod
-    def _mu_min(estimator, system, u):
+    def _mu_min(estimator, system, u, near=None):
         try:
-            return estimator.mu_min(system.kept_network(u))
+            net = system.kept_network(u)
+            return estimator.mu_min(net) if near is None else estimator.mu_min_near(net, near)
         except BalanceError:
             return None
 
     def _evaluate(self, br, estimator, mu, measures, eparams):
         sysm = br.system
-        results = [self._mu_min(estimator, sysm, nd.u) for nd in br.nodes]
+        # node by node in the trace's order (a line's arclength, a sheet's flood fill:
+        # mostly neighbours), each started near the last finite, positive mu_min
+        results, near = [], None
+        for nd in br.nodes:
+            res = self._mu_min(estimator, sysm, nd.u, near)
+            results.append(res)
+            if res is not None and math.isfinite(res.mu_min) and res.mu_min > 0.0:
+                near = res.mu_min
+
         # None: no backbone to balance (inf); a failed estimate is NaN, which the
         # volumes never count (framework.physics.volumes.mu_angle)
         mus = np.array([math.inf if r is None else r.mu_min for r in results])

@@ -45,6 +45,7 @@ from functools import cached_property
 
 import numpy as np
 import scipy.linalg
+from numba import njit
 
 from framework.physics.balance import BalanceError, balance_problem, compressed_arrays
 from framework.physics.packing import (ContactNetwork, Packing, backbone_mask, distance_matrix, find_contacts,
@@ -52,6 +53,62 @@ from framework.physics.packing import (ContactNetwork, Packing, backbone_mask, d
 from plugins.stability.highs import solve_lp
 
 OFFSETS = np.array([(a, b) for a in (-1, 0, 1) for b in (-1, 0, 1)], dtype=np.int64)
+
+
+@njit(cache=True)
+def _residual(u, pairs, images, s, lam_full, x0_mean):
+    """``[|r_c| / s_c - lambda_c (K) | mean X - mean X_0 (2)]`` at state u.
+
+    One compiled loop instead of numpy's array expressions (a Newton
+    iteration of an N = 6 sheet node evaluates this and the Jacobian; at
+    18 x 13 the numpy calls' overhead was most of it), the same floating
+    point operations in the same order: ``(X_j - X_i) + n_c L``, hypot,
+    the centre of mass summed disk by disk (numpy's reduction along axis 0)
+    and divided by N'."""
+    n = (u.shape[0] - 1) // 2
+    L = u[u.shape[0] - 1]
+    k = pairs.shape[0]
+    g = np.empty(k + 2)
+    for c in range(k):
+        i, j = pairs[c, 0], pairs[c, 1]
+        rx = u[2 * j] - u[2 * i] + images[c, 0] * L
+        ry = u[2 * j + 1] - u[2 * i + 1] + images[c, 1] * L
+        g[c] = np.hypot(rx, ry) / s[c] - lam_full[c]
+    sx, sy = u[0], u[1]
+    for a in range(1, n):
+        sx += u[2 * a]
+        sy += u[2 * a + 1]
+    g[k] = sx / n - x0_mean[0]
+    g[k + 1] = sy / n - x0_mean[1]
+    return g
+
+
+@njit(cache=True)
+def _jacobian(u, pairs, images, s):
+    """d(residual)/du: row c holds +-r_c / (|r_c| s_c) in the columns of
+    disks j and i and ``n_c . r_c / (|r_c| s_c)`` in the L column; the two
+    gauge rows 1/N' on every x (y) column.  The L entry is summed as
+    numpy's reduction of two terms does, ``a + (0 + b)``, so that even the
+    sign of a zero is numpy's."""
+    n = (u.shape[0] - 1) // 2
+    L = u[u.shape[0] - 1]
+    k = pairs.shape[0]
+    J = np.zeros((k + 2, 2 * n + 1))
+    for c in range(k):
+        i, j = pairs[c, 0], pairs[c, 1]
+        rx = u[2 * j] - u[2 * i] + images[c, 0] * L
+        ry = u[2 * j + 1] - u[2 * i + 1] + images[c, 1] * L
+        ds = np.hypot(rx, ry) * s[c]
+        nx, ny = rx / ds, ry / ds
+        J[c, 2 * j] += nx
+        J[c, 2 * i] -= nx
+        J[c, 2 * j + 1] += ny
+        J[c, 2 * i + 1] -= ny
+        J[c, 2 * n] = nx * images[c, 0] + (0.0 + ny * images[c, 1])
+    for a in range(n):
+        J[k, 2 * a] = 1.0 / n
+        J[k + 1, 2 * a + 1] = 1.0 / n
+    return J
 
 
 class ParentError(ValueError):
@@ -184,28 +241,18 @@ class ConstraintSystem:
         X, L = self.split(u)
         return X[self.pairs[:, 1]] - X[self.pairs[:, 0]] + self.images * L
 
+    @cached_property
+    def _x0_mean(self) -> np.ndarray:
+        return self.x0.mean(axis=0)
+
     def residual(self, u: np.ndarray, lam) -> np.ndarray:
-        """g (K) followed by the two gauge equations."""
-        X, _ = self.split(u)
-        r = self.bars(u)
-        g = np.hypot(r[:, 0], r[:, 1]) / self.s - self.lambdas_full(lam)
-        return np.concatenate([g, X.mean(axis=0) - self.x0.mean(axis=0)])
+        """g (K) followed by the two gauge equations (:func:`_residual`)."""
+        return _residual(np.ascontiguousarray(u, dtype=np.float64), self.pairs, self.images, self.s,
+                         self.lambdas_full(lam), self._x0_mean)
 
     def jacobian(self, u: np.ndarray) -> np.ndarray:
-        """d(residual)/du, (2N' + 1) x (2N' + 1)."""
-        r = self.bars(u)
-        d = np.hypot(r[:, 0], r[:, 1])
-        nrm = r / (d * self.s)[:, None]
-        k, n = self.k, self.n_prime
-        J = np.zeros((k + 2, 2 * n + 1))
-        rows = np.arange(k)
-        for comp in (0, 1):
-            J[rows, 2 * self.pairs[:, 1] + comp] += nrm[:, comp]
-            J[rows, 2 * self.pairs[:, 0] + comp] -= nrm[:, comp]
-        J[rows, -1] = np.sum(nrm * self.images, axis=1)
-        J[k, 0:2 * n:2] = 1.0 / n
-        J[k + 1, 1:2 * n:2] = 1.0 / n
-        return J
+        """d(residual)/du, (2N' + 1) x (2N' + 1) (:func:`_jacobian`)."""
+        return _jacobian(np.ascontiguousarray(u, dtype=np.float64), self.pairs, self.images, self.s)
 
     def jacobian_lambda(self) -> np.ndarray:
         """d(residual)/d(lambda_broken), (2N' + 1) x m."""

@@ -55,11 +55,19 @@ Tolerance.  The reported mu_min is the largest |f_t|/f_n of the returned
 forces (a certificate; its balance residual is reported).  The proven lower
 end ``info["mu_lower"]`` satisfies ``mu_min - mu_lower <= rtol mu_min + atol``;
 "proven" means HiGHS found ``G > lp_tolerance`` there (forces of order 1).
-The certificate's ratio can exceed the last feasible trial angle by
-~lp_tolerance / f_n on lightly loaded contacts, so the measured gap
-``mu_min - mu_lower`` is up to ~2e-8 relative (rtol 1e-8, lp_tolerance
-1e-10); the slope of G near the root (0.05-1 here) sets how small a gap
-HiGHS's tolerance can prove.
+An LP solution feasible at a trial angle satisfies its cone rows only to
+HiGHS's tolerance, so on a contact loaded at the tolerance level its ratio
+can exceed the trial angle's by ~lp_tolerance / f_n; every feasible
+landing's forces are therefore moved exactly into the trial cone
+(:func:`onto_cone`: f_n raised by at most 100 lp_tolerance), so that the
+certificate's ratio is the trial's, which the gap test compares with the
+lower end.  Without that step the certificate of 2 of 2568 nodes of an N = 6
+spring-network unit sat 0.8 % above the proven lower end; with it, the
+measured gap ``mu_min - mu_lower`` of 4469 such nodes is below 1e-7
+relative on all but 40 and at most 5.2e-6 (rtol 1e-8, lp_tolerance 1e-10;
+the rest are shortfalls too large to correct within 100 lp_tolerance);
+the slope of G near the root (0.05-1 here) sets how small a gap HiGHS's
+tolerance can prove.
 """
 from __future__ import annotations
 
@@ -98,6 +106,35 @@ def max_angle(f: np.ndarray, k: int) -> float:
     if not loaded.any():
         return 0.0
     return float(np.max(np.arctan2(ft[loaded], fn[loaded])))
+
+
+def onto_cone(f: np.ndarray, k: int, phi: float, tol: float) -> tuple[np.ndarray, int]:
+    """Forces of an LP solution feasible at cone angle ``phi`` to HiGHS's
+    tolerance, moved exactly into that cone: where ``|f_t| > tan(phi) f_n``
+    (a cone row violated within the feasibility tolerance), ``f_n`` is raised
+    to ``|f_t| / tan(phi)`` when that is a raise of at most
+    ``min(4 tol / sin(phi), 100 tol)`` (forces of mean 1): the LP's cone row
+    and its excess are each within ``tol``, so a raise that small is what
+    the tolerance allowed, and the balance residual it adds is at most
+    100 tol.  Returns ``(forces, contacts raised)``.
+
+    Without it a contact loaded at the tolerance level (f_n ~ 1e-8) can
+    carry a ratio ~ tol / f_n above tan(phi): seen 0.8 % above the proven
+    lower end on an N = 6 spring-network node, whose certificate the search
+    had accepted against the trial angle instead."""
+    t = math.tan(phi)
+    if not 0.0 < t < math.inf:
+        return f, 0
+    fn, ft = f[:k], np.abs(f[k:2 * k])
+    need = ft / t
+    short = need - fn
+    fix = (short > 0.0) & (short <= min(4.0 * tol / math.sin(phi), 100.0 * tol))
+    n = int(np.count_nonzero(fix))
+    if n == 0:
+        return f, 0
+    out = f.copy()
+    out[:k][fix] = need[fix]
+    return out, n
 
 
 def first_positive_root(c3: float, c2: float, c1: float, c0: float) -> float | None:
@@ -201,6 +238,21 @@ class LPEstimator(StabilityEstimator):
                                  "HiGHS's default dual steepest edge)")
 
     def mu_min(self, network: ContactNetwork) -> MuMinResult:
+        return self._estimate(network, None)
+
+    def mu_min_near(self, network: ContactNetwork, near: float) -> MuMinResult:
+        """The root finder's first trial just below ``near`` (:meth:`_solve`'s
+        ``start``) instead of at phi = 0: on a branch, where the previous
+        node's mu_min is a few per cent away, 4-5 LPs instead of ~8.  The
+        bracket and the certificate are proven as without it; mu_min can
+        differ from :meth:`mu_min`'s within ``rtol``."""
+        ok = near is not None and math.isfinite(near) and near > 0.0
+        return self._estimate(network, math.atan(near) if ok else None)
+
+    #: relative distance below the expected angle of the first trial of :meth:`mu_min_near`
+    START_BELOW = 0.02
+
+    def _estimate(self, network: ContactNetwork, start: float | None) -> MuMinResult:
         self.require_dimension(network)
         t0 = time.perf_counter()
         prob = balance_problem(network, frictional=True)
@@ -217,7 +269,7 @@ class LPEstimator(StabilityEstimator):
             if fallback is not None:
                 model = LinprogConeModel(prob, self.params.lp_tolerance, fallback)
             try:
-                status, f, lo, info = self._solve(model)
+                status, f, lo, info = self._solve(model, start=start if fallback is None else None)
                 break
             except LPSolveError as err:
                 errors.append(str(err))
@@ -313,18 +365,27 @@ class LPEstimator(StabilityEstimator):
             return newton, step
         return est, abs(est - newton)
 
-    def _solve(self, model, clean=None, angle=None):
+    def _solve(self, model, clean=None, angle=None, start=None, polish=True):
         """Returns ``(status, forces or None, proven lower angle, info)``.
 
         ``clean(f)`` zeroes unloaded contacts of an LP solution and ``angle(f)``
         is the largest cone angle of forces, in the model's own cone (default:
         the 2D :func:`clean_forces` and :func:`max_angle`; the pyramid of
-        :class:`PyramidLPEstimator` passes its gauge)."""
+        :class:`PyramidLPEstimator` passes its gauge).  ``polish``: every
+        feasible landing's forces go :func:`onto_cone` at the trial angle
+        (the 2D cone; the pyramid passes False).
+
+        ``start``: an angle near the expected root.  The first LP is then
+        at ``(1 - START_BELOW) start``: infeasible there (G > lp_tolerance),
+        it is the first model point and a proof that mu_min > 0, so phi = 0
+        is never solved; feasible, it is a certificate (``hi``), and the
+        search goes on from phi = 0 as without a start."""
         p = self.params
         k, tol = model.k, p.lp_tolerance
         if clean is None:
             def clean(f):
                 return clean_forces(f, k, p.zero_force)
+        n_polished = 0
         if angle is None:
             def angle(f):
                 return max_angle(f, k)
@@ -336,18 +397,33 @@ class LPEstimator(StabilityEstimator):
             last_phi[0] = phi
             return model.solve(phi, ipm=True) if far else model.solve(phi)
 
-        first = solve(0.0)
-        if first is None:
-            return "infeasible", None, HALF_PI, {"reason": "no balancing forces with f_n >= 0 exist"}
-        if first.value <= tol:
-            # HiGHS's frictionless optimum may carry round-off negatives (-5e-11 seen): the
-            # same cleaning as every other certificate, or the checked ratio is infinite
-            f0 = model.frictionless()
-            f = clean(f0 if f0 is not None else first.forces)
-            return "optimal", f, 0.0, {"phase": "frictionless"}
-        lower = [(0.0, first.value, first.descent)]
-        lo = 0.0
         hi, best_f, best_ang = HALF_PI, None, HALF_PI
+        first, lo = None, 0.0
+        if start is not None and 0.0 < start < HALF_PI:
+            trial = (1.0 - self.START_BELOW) * start
+            sol = solve(trial)
+            if sol is None:
+                return "infeasible", None, HALF_PI, {"reason": "no balancing forces with f_n >= 0 exist"}
+            if sol.value > tol:
+                first, lo = sol, trial
+            else:
+                fc = clean(sol.forces)
+                if polish:
+                    fc, raised = onto_cone(fc, k, trial, tol)
+                    n_polished += raised
+                best_f, best_ang = fc, angle(fc)
+                hi = min(trial, best_ang)
+        if first is None:
+            first = solve(0.0)
+            if first is None:
+                return "infeasible", None, HALF_PI, {"reason": "no balancing forces with f_n >= 0 exist"}
+            if first.value <= tol:
+                # HiGHS's frictionless optimum may carry round-off negatives (-5e-11 seen): the
+                # same cleaning as every other certificate, or the checked ratio is infinite
+                f0 = model.frictionless()
+                f = clean(f0 if f0 is not None else first.forces)
+                return "optimal", f, 0.0, {"phase": "frictionless"}
+        lower = [(lo, first.value, first.descent)]
         n_model = n_bisect = n_ambiguous = 0
         bisect_next = False
         last = None          # kind of the last trial: "below", "above", "proof", "down"
@@ -393,10 +469,13 @@ class LPEstimator(StabilityEstimator):
                 raise RuntimeError("HiGHS reported no balancing forces after a feasible solve")
             if sol.value <= tol:
                 fc = clean(sol.forces)
+                if polish:
+                    fc, raised = onto_cone(fc, k, trial, tol)
+                    n_polished += raised
                 ang = angle(fc)
                 # stable at the trial angle (to the LP tolerance); the forces may do
                 # better (their own largest angle: a Dinkelbach jump) or, on contacts
-                # loaded at the LP-tolerance level, exceed it by ~lp_tolerance
+                # whose shortfall was beyond what onto_cone corrects, exceed it
                 n_ambiguous += ang > trial
                 if ang < best_ang:
                     best_f, best_ang = fc, ang
@@ -410,7 +489,7 @@ class LPEstimator(StabilityEstimator):
             lower.append((trial, sol.value, sol.descent))
             lo = trial
         info = {"phase": p.method, "model_steps": n_model, "bisection_steps": n_bisect,
-                "certificate_above_trial": n_ambiguous}
+                "certificate_above_trial": n_ambiguous, "normal_forces_raised": n_polished}
         if best_f is None or best_ang >= HALF_PI:
             return "infeasible", None, lo, {**info, "reason": "balance needs a contact without normal force"}
         return "optimal", best_f, lo, info
@@ -486,6 +565,11 @@ class PyramidLPEstimator(LPEstimator):
                                     "interior point with crossover instead of warm dual simplex")
         ipm_jump: float = Field(0.01, ge=0.0, description="angle jump (radians) above which an LP counts as far")
 
+    def mu_min_near(self, network: ContactNetwork, near: float) -> MuMinResult:
+        """:meth:`mu_min` (the 2D start of :meth:`LPEstimator.mu_min_near`
+        is not carried over to the pyramid's angle)."""
+        return self.mu_min(network)
+
     def mu_min(self, network: ContactNetwork) -> MuMinResult:
         from plugins.stability.cone_lp import PyramidConeModel
 
@@ -498,7 +582,7 @@ class PyramidLPEstimator(LPEstimator):
         cos_k = math.cos(math.pi / p.facets)
         base = {"facets": p.facets, "bracket_bound": 1.0 / cos_k}
         try:
-            status, f, lo, info = self._solve(model, clean=lambda g: model.clean(g, p.zero_force),
+            status, f, lo, info = self._solve(model, clean=lambda g: model.clean(g, p.zero_force), polish=False,
                                               angle=model.angle)
         except LPSolveError as err:
             return self.result(math.nan, np.zeros(n_all), np.zeros((n_all, 3)), "failed",
