@@ -384,3 +384,57 @@ def test_proof_trial_closes_the_gap_test_for_certain():
         # at the default tolerance the share alone closes it (the ulp steps never run)
         if not params:
             assert all(est._proof(h) == est._below(h, est.PROOF_SHARE) for h in np.arctan(10.0 ** rng.uniform(-6, 3, 2000)))
+
+
+# ------------------------------------------------ a start near the answer
+@pytest.mark.parametrize("m", [1, 2, 4])
+@pytest.mark.parametrize("factor", [1.0, 1.005, 0.97, 3.0, 0.2, 1e-6])
+def test_a_start_near_mu_min_gives_mu_min_to_the_tolerance(networks30, m, factor):
+    """mu_min_near: any hint, good (1, +-0.5 %, -3 %) or bad (3x, 0.2x, 1e-6),
+    gives a checked certificate within rtol-plus-tolerance of mu_min's and a
+    proven lower end below both; a good one needs fewer LPs."""
+    net = networks30[m]
+    est = LP()
+    plain = est.mu_min(net)
+    near = est.mu_min_near(net, plain.mu_min * factor)
+    assert near.status == plain.status == "optimal"
+    mu = checked(near, net)
+    assert mu == pytest.approx(plain.mu_min, rel=3e-8)
+    assert near.info["mu_lower"] <= min(mu, plain.mu_min)
+    assert mu - near.info["mu_lower"] <= 3e-8 * mu
+    if factor in (1.0, 1.005):
+        assert near.info["lp_solves"] < plain.info["lp_solves"]
+
+
+def test_a_start_near_a_frictionless_network_still_proves_mu_min_zero(onset30):
+    """A hint above zero on a network that normal forces balance: the first
+    trial is feasible, phi = 0 is solved next, and mu_min is 0 exactly."""
+    net = network(onset30, 3)
+    est = LP()
+    assert est.mu_min(net).mu_min == 0.0
+    near = est.mu_min_near(net, 0.3)
+    assert near.mu_min == 0.0 and near.info["phase"] == "frictionless"
+
+
+def test_a_start_of_zero_inf_or_nan_is_no_start(networks30):
+    est = LP()
+    plain = est.mu_min(networks30[2])
+    for bad in (0.0, -1.0, math.inf, math.nan):
+        r = est.mu_min_near(networks30[2], bad)
+        assert r.mu_min == plain.mu_min and r.info["lp_solves"] == plain.info["lp_solves"]
+
+
+def test_onto_cone_raises_only_shortfalls_within_the_tolerance():
+    """Forces [f_n | f_t] at the trial angle phi: a contact short of the cone
+    by the LP tolerance's order is raised exactly onto it; one short by more
+    (a real violation) and those inside are left alone."""
+    tol, phi = 1e-10, math.atan(1.5)
+    t = math.tan(phi)
+    fn = np.array([1.0, 1e-8, 2e-8, 0.5])
+    ft = np.array([0.5 * t, -(1e-8 + 5e-11) * t, 3e-8 * t, 0.5 * t])   # inside, tiny short, big short, on it
+    out, n = lp_module.onto_cone(np.concatenate([fn, ft]), 4, phi, tol)
+    assert n == 1
+    assert out[1] == pytest.approx(abs(ft[1]) / t, rel=1e-15) and abs(ft[1]) / out[1] <= t * (1 + 1e-15)
+    assert np.array_equal(out[[0, 2, 3]], fn[[0, 2, 3]]) and np.array_equal(out[4:], ft)
+    same, n0 = lp_module.onto_cone(np.concatenate([fn, ft]), 4, 0.0, tol)
+    assert n0 == 0
