@@ -242,8 +242,9 @@ class LPEstimator(StabilityEstimator):
 
     def mu_min_near(self, network: ContactNetwork, near: float) -> MuMinResult:
         """The root finder's first trial just below ``near`` (:meth:`_solve`'s
-        ``start``) instead of at phi = 0: on a branch, where the previous
-        node's mu_min is a few per cent away, 4-5 LPs instead of ~8.  The
+        ``start``) instead of at phi = 0: on the nodes of two N = 6
+        spring-network units, started at the previous node's mu_min, 6.5 and
+        6.9 LPs per network instead of 7.7 and 8.9.  The
         bracket and the certificate are proven as without it; mu_min can
         differ from :meth:`mu_min`'s within ``rtol``."""
         ok = near is not None and math.isfinite(near) and near > 0.0
