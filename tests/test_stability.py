@@ -425,16 +425,19 @@ def test_a_start_of_zero_inf_or_nan_is_no_start(networks30):
 
 
 def test_onto_cone_raises_only_shortfalls_within_the_tolerance():
-    """Forces [f_n | f_t] at the trial angle phi: a contact short of the cone
-    by the LP tolerance's order is raised exactly onto it; one short by more
-    (a real violation) and those inside are left alone."""
+    """Forces [f_n | f_t] at the trial angle phi: a lightly loaded contact
+    short of the cone by the LP tolerance's order (its ratio 0.5 % above) is
+    raised exactly onto it; one short by more (a real violation), one well
+    loaded whose ratio is above by less than rtol, and those inside are
+    left alone."""
     tol, phi = 1e-10, math.atan(1.5)
     t = math.tan(phi)
-    fn = np.array([1.0, 1e-8, 2e-8, 0.5])
-    ft = np.array([0.5 * t, -(1e-8 + 5e-11) * t, 3e-8 * t, 0.5 * t])   # inside, tiny short, big short, on it
-    out, n = lp_module.onto_cone(np.concatenate([fn, ft]), 4, phi, tol)
+    fn = np.array([1.0, 1e-8, 2e-8, 0.5, 1.0])
+    # inside, tiny short, big short, on the cone, 5e-10 short on f_n = 1 (5e-10 relative)
+    ft = np.array([0.5 * t, -(1e-8 + 5e-11) * t, 3e-8 * t, 0.5 * t, (1.0 + 5e-10) * t])
+    out, n = lp_module.onto_cone(np.concatenate([fn, ft]), 5, phi, tol, 1e-8)
     assert n == 1
     assert out[1] == pytest.approx(abs(ft[1]) / t, rel=1e-15) and abs(ft[1]) / out[1] <= t * (1 + 1e-15)
-    assert np.array_equal(out[[0, 2, 3]], fn[[0, 2, 3]]) and np.array_equal(out[4:], ft)
-    same, n0 = lp_module.onto_cone(np.concatenate([fn, ft]), 4, 0.0, tol)
+    assert np.array_equal(out[[0, 2, 3, 4]], fn[[0, 2, 3, 4]]) and np.array_equal(out[5:], ft)
+    same, n0 = lp_module.onto_cone(np.concatenate([fn, ft]), 5, 0.0, tol, 1e-8)
     assert n0 == 0

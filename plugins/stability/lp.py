@@ -59,13 +59,15 @@ An LP solution feasible at a trial angle satisfies its cone rows only to
 HiGHS's tolerance, so on a contact loaded at the tolerance level its ratio
 can exceed the trial angle's by ~lp_tolerance / f_n; every feasible
 landing's forces are therefore moved exactly into the trial cone
-(:func:`onto_cone`: f_n raised by at most 100 lp_tolerance), so that the
-certificate's ratio is the trial's, which the gap test compares with the
-lower end.  Without that step the certificate of 2 of 2568 nodes of an N = 6
+(:func:`onto_cone`: where its ratio exceeds the trial's by more than
+rtol, f_n raised by at most 10 lp_tolerance), so that the certificate's
+ratio is the trial's to rtol, which the gap test compares with the lower
+end.  Without that step the certificate of 2 of 2568 nodes of an N = 6
 spring-network unit sat 0.8 % above the proven lower end; with it, the
-measured gap ``mu_min - mu_lower`` of 4469 such nodes is below 1e-7
-relative on all but 40 and at most 5.2e-6 (rtol 1e-8, lp_tolerance 1e-10;
-the rest are shortfalls too large to correct within 100 lp_tolerance);
+measured gap ``mu_min - mu_lower`` of the 3988 nodes with 0 < mu_min < inf
+of two such units is below 1e-7 relative on all but 41 and at most 5.2e-6
+(before: 118 above 1e-7, 2 above 1e-4; rtol 1e-8, lp_tolerance 1e-10;
+the rest are shortfalls too large to correct within 10 lp_tolerance);
 the slope of G near the root (0.05-1 here) sets how small a gap HiGHS's
 tolerance can prove.
 """
@@ -108,15 +110,18 @@ def max_angle(f: np.ndarray, k: int) -> float:
     return float(np.max(np.arctan2(ft[loaded], fn[loaded])))
 
 
-def onto_cone(f: np.ndarray, k: int, phi: float, tol: float) -> tuple[np.ndarray, int]:
+def onto_cone(f: np.ndarray, k: int, phi: float, tol: float, rtol: float) -> tuple[np.ndarray, int]:
     """Forces of an LP solution feasible at cone angle ``phi`` to HiGHS's
-    tolerance, moved exactly into that cone: where ``|f_t| > tan(phi) f_n``
-    (a cone row violated within the feasibility tolerance), ``f_n`` is raised
-    to ``|f_t| / tan(phi)`` when that is a raise of at most
-    ``min(4 tol / sin(phi), 100 tol)`` (forces of mean 1): the LP's cone row
-    and its excess are each within ``tol``, so a raise that small is what
-    the tolerance allowed, and the balance residual it adds is at most
-    100 tol.  Returns ``(forces, contacts raised)``.
+    tolerance, moved into that cone where the tolerance let a contact's
+    ratio exceed tan(phi) by more than ``rtol``: such a contact's ``f_n`` is
+    raised to ``|f_t| / tan(phi)`` when that is a raise of at most
+    ``min(4 tol / sin(phi), 10 tol)`` (forces of mean 1; the LP's cone row
+    and its excess are each within ``tol``), so the balance residual it adds
+    is of the LP's own order.  Contacts whose excess is below ``rtol``
+    relative are left as they are: moving them gains nothing against the
+    root finder's tolerance and costs balance (an N = 128 network at
+    mu = 0.0065 had its certificate moved 3.8e-9 below socp's proven lower
+    end so).  Returns ``(forces, contacts raised)``.
 
     Without it a contact loaded at the tolerance level (f_n ~ 1e-8) can
     carry a ratio ~ tol / f_n above tan(phi): seen 0.8 % above the proven
@@ -128,7 +133,7 @@ def onto_cone(f: np.ndarray, k: int, phi: float, tol: float) -> tuple[np.ndarray
     fn, ft = f[:k], np.abs(f[k:2 * k])
     need = ft / t
     short = need - fn
-    fix = (short > 0.0) & (short <= min(4.0 * tol / math.sin(phi), 100.0 * tol))
+    fix = (short > rtol * fn) & (short <= min(4.0 * tol / math.sin(phi), 10.0 * tol))
     n = int(np.count_nonzero(fix))
     if n == 0:
         return f, 0
@@ -410,7 +415,7 @@ class LPEstimator(StabilityEstimator):
             else:
                 fc = clean(sol.forces)
                 if polish:
-                    fc, raised = onto_cone(fc, k, trial, tol)
+                    fc, raised = onto_cone(fc, k, trial, tol, p.rtol)
                     n_polished += raised
                 best_f, best_ang = fc, angle(fc)
                 hi = min(trial, best_ang)
@@ -471,7 +476,7 @@ class LPEstimator(StabilityEstimator):
             if sol.value <= tol:
                 fc = clean(sol.forces)
                 if polish:
-                    fc, raised = onto_cone(fc, k, trial, tol)
+                    fc, raised = onto_cone(fc, k, trial, tol, p.rtol)
                     n_polished += raised
                 ang = angle(fc)
                 # stable at the trial angle (to the LP tolerance); the forces may do
