@@ -85,7 +85,8 @@ class _Pool:
     units are in the pool at once and the others wait here, in a heap by
     (priority, order of submission); each finished unit sends out the first
     of the heap.  A unit that runs is never preempted: the first units to
-    reach the pool take the free slots, whatever stage they come from.  Without ``slots`` (Dask) the priority goes to the backend:
+    reach the pool take the free slots, whatever stage they come from.
+    Without ``slots`` (Dask) the priority goes to the backend:
     ``submit(fn, *args, priority=p)``, whose scheduler orders its own queue.
     The order changes when a unit runs, never what it computes."""
 

@@ -267,9 +267,12 @@ def stage_priorities(deps: list[set[int]]) -> list[int]:
     run with the units of whatever is left, so the stages whose units are
     many and short (the spring network, mu_min) fill the end instead of one
     long unit of an ensemble."""
-    waited = set().union(*deps) if deps else set()
-    ranked = [k for k in range(len(deps)) if k in waited] + [k for k in range(len(deps)) if k not in waited]
-    return [ranked.index(k) for k in range(len(deps))]
+    waited = set().union(*deps)
+    ranked = sorted(range(len(deps)), key=lambda k: (k not in waited, k))
+    order = [0] * len(deps)
+    for rank, k in enumerate(ranked):
+        order[k] = rank
+    return order
 
 
 def run_stages(stages: list[ExperimentConfig], store: Store, executor=None, progress: bool = True,

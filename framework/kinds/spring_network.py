@@ -217,7 +217,6 @@ class SpringNetworkKind(ExperimentKind):
             results.append(res)
             if res is not None and math.isfinite(res.mu_min) and res.mu_min > 0.0:
                 near = res.mu_min
-
         # None: no backbone to balance (inf); a failed estimate is NaN, which the
         # volumes never count (framework.physics.volumes.mu_angle)
         mus = np.array([math.inf if r is None else r.mu_min for r in results])

@@ -391,10 +391,19 @@ class LPEstimator(StabilityEstimator):
         if clean is None:
             def clean(f):
                 return clean_forces(f, k, p.zero_force)
-        n_polished = 0
         if angle is None:
             def angle(f):
                 return max_angle(f, k)
+        n_polished = 0
+
+        def certificate(sol, trial):
+            """A feasible landing's forces, cleaned (and moved onto the trial cone), and their angle."""
+            nonlocal n_polished
+            fc = clean(sol.forces)
+            if polish:
+                fc, raised = onto_cone(fc, k, trial, tol, p.rtol)
+                n_polished += raised
+            return fc, angle(fc)
         big = getattr(model, "n_ipm", None) is not None and k >= p.ipm_min_contacts
         last_phi = [None]
 
@@ -413,11 +422,7 @@ class LPEstimator(StabilityEstimator):
             if sol.value > tol:
                 first, lo = sol, trial
             else:
-                fc = clean(sol.forces)
-                if polish:
-                    fc, raised = onto_cone(fc, k, trial, tol, p.rtol)
-                    n_polished += raised
-                best_f, best_ang = fc, angle(fc)
+                best_f, best_ang = certificate(sol, trial)
                 hi = min(trial, best_ang)
         if first is None:
             first = solve(0.0)
@@ -474,11 +479,7 @@ class LPEstimator(StabilityEstimator):
             if sol is None:
                 raise RuntimeError("HiGHS reported no balancing forces after a feasible solve")
             if sol.value <= tol:
-                fc = clean(sol.forces)
-                if polish:
-                    fc, raised = onto_cone(fc, k, trial, tol, p.rtol)
-                    n_polished += raised
-                ang = angle(fc)
+                fc, ang = certificate(sol, trial)
                 # stable at the trial angle (to the LP tolerance); the forces may do
                 # better (their own largest angle: a Dinkelbach jump) or, on contacts
                 # whose shortfall was beyond what onto_cone corrects, exceed it
